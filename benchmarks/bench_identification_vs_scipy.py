@@ -69,7 +69,7 @@ def capture_window(condition: str, at_s: float, seed: int = 1):
             ctx[ID_HEADER:ID_HEADER + 5 * (tuner.n_w + 1)] = states.ravel()
             ctx[ID_HEADER + 5 * (tuner.n_w + 1):] = u
             return ctx, tuner.id_lo.copy(), tuner.id_hi.copy(), tuner.theta.copy(), k, tcfg["optimizer"]
-        ref = plant.reference(k * dt + np.arange(tuner.n_f) * tuner.pred_dt)
+        ref = plant.reference(k * dt + np.arange(tuner.n_ref) * tuner.pred_dt)
         gains = np.array(tuner.cycle(k, states, u, ref).gains)
     raise RuntimeError("no tuning instant reached")
 

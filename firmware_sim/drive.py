@@ -23,7 +23,7 @@ import numpy as np
 
 from firmware_sim.runner import PlantRunner, tuning_steps
 from hil.protocol import codec as P
-from hil.protocol.budget import answer_latency_s
+from hil.protocol.budget import answer_latency_steps
 
 log = logging.getLogger("firmware_sim")
 TWO_PI = 2.0 * math.pi
@@ -69,7 +69,7 @@ class Drive:
     # ------------------------------------------------------------------ timing model
     def _latency_steps(self) -> int:
         """Samples from the tuning instant to the modelled arrival of the host's answer."""
-        return math.ceil(answer_latency_s(self.link, self.n_w + 1) / self.dt - 1e-9)
+        return answer_latency_steps(self.link, self.n_w + 1, self.dt)
 
     # ------------------------------------------------------------------ sending
     def send(self, name: str, signals: dict | None = None) -> None:

@@ -19,6 +19,7 @@ import numpy as np
 
 from hil.link import DriveLink, DriveLost
 from hil.protocol import codec as P
+from hil.protocol.budget import answer_latency_steps
 from hil.simulate import cycle_stats
 from hil.tuner.catscg import Catscg, Cycle
 
@@ -38,6 +39,17 @@ def reference_profile(scenario: dict):
         return speeds[np.clip(np.searchsorted(times, t, side="right") - 1, 0, None)]
 
     return at
+
+
+def tuner_lead_s(bench: dict) -> float:
+    """Lead (s) the host's tuner predicts over before its gains act: the modelled answer latency
+    when link.compensate_latency (and model_latency) are on, else 0 (the paper's loop)."""
+    link = bench["link"]
+    if not (link.get("compensate_latency") and link["model_latency"]):   # .get: logs from before the option
+        return 0.0
+    tuner = bench["run"]["tuner"]
+    n_w = round(tuner["window_s"] / tuner["dt_s"])
+    return answer_latency_steps(link, n_w + 1, tuner["dt_s"]) * tuner["dt_s"]
 
 
 @dataclass
@@ -65,7 +77,8 @@ class Host:
         self.link_cfg = bench["link"]
         self.dt = self.tcfg["dt_s"]
         self.period_steps = round(self.tcfg["period_s"] / self.dt)
-        self.tuner = None if self.tcfg["strategy"] == "fixed" else Catscg(run["motor"], self.tcfg, run["seed"])
+        self.tuner = None if self.tcfg["strategy"] == "fixed" else Catscg(run["motor"], self.tcfg, run["seed"],
+                                                                             lead_s=tuner_lead_s(bench))
         self.ref = reference_profile(run["scenario"])
         self.link = DriveLink(bus, bench["node_id"], self.link_cfg["bitrate"], self.link_cfg["data_bitrate"])
         self.asm = P.WindowAssembler()
@@ -148,7 +161,7 @@ class Host:
             res.clipped_windows += 1
             log.warning("window %d clipped (flags 0x%X): keeping the gains", w.seq, w.clip_flags)
         if not keep:
-            t = w.end_sample * self.dt + np.arange(self.tuner.n_f) * self.tuner.pred_dt
+            t = w.end_sample * self.dt + np.arange(self.tuner.n_ref) * self.tuner.pred_dt
             ref = self.ref(t)
             c = self.tuner.cycle(w.end_sample, w.states, w.u, ref)
             res.cycles.append(c)

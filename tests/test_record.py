@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 import can
+import numpy as np
 import pytest
 from mcap.writer import Writer
 
@@ -18,7 +19,7 @@ from hil.cli import main
 from hil.record.audit import audit
 from hil.record.reader import read_log
 from hil.record.replay import replay
-from hil.record.schemas import CHANNELS
+from hil.record.schemas import CHANNELS, unpack_array
 
 ROOT = Path(__file__).resolve().parents[1]
 BENCH = str(ROOT / "configs/bench/lockstep-virtual.yaml")
@@ -189,3 +190,43 @@ def test_realtime_record_replays_all_decisions(tmp_path):
     log = read_log(path)
     r = replay(log)
     assert r["cycles"] >= 590 and r["mismatches"] == 0
+
+
+def test_compensated_run_replays_with_its_lead_and_not_without(tmp_path):
+    """With link.compensate_latency the host's tuner predicts over the answer latency; replay
+    rebuilds that lead from the recorded config. The same log with the option flipped off in its
+    /config must fail to replay: the lead is part of every decision."""
+    path = tmp_path / "comp.mcap"
+    assert main(["bench", "--config", BENCH, "--spawn-drive", "--set", "link.compensate_latency=true",
+                 "--record", str(path), "--json"]) == 0
+    log = read_log(path)
+    assert log.first("/config")["link"]["compensate_latency"] is True
+    assert replay(log) == {"cycles": 600, "mismatches": 0, "first_mismatch": None}
+    flipped = tmp_path / "flipped.mcap"
+
+    def edit(topic, obj):
+        if topic == "/config":
+            obj = dict(obj, link=dict(obj["link"], compensate_latency=False))
+        return obj
+
+    _rewrite(path, flipped, edit)
+    r = replay(read_log(flipped))
+    assert r["mismatches"] > 0 and r["first_mismatch"]["index"] < 5
+
+
+def test_windows_and_traces_are_exact_float64_in_the_record(tmp_path):
+    """The record's arrays are base64 float64 ({dtype, shape, base64}); they decode to the very
+    window the tuner saw (replay is bit-exact on them) and to finite truth traces."""
+    path = tmp_path / "sim.mcap"
+    assert main(["simulate", "--record", str(path), "--json"]) == 0
+    log = read_log(path)
+    c = log.topic("/tuner/cycles")[3]
+    states, u = unpack_array(c["states"]), unpack_array(c["u"])
+    assert states.shape == (11, 5) and u.shape == (10,) and states.dtype == np.float64
+    assert c["states"]["dtype"] == "<f8" and c["states"]["shape"] == [11, 5]
+    assert abs(states[-1, 1]) > 1.0            # the motor is running at the 4th tuning instant
+    tr = log.topic("/plant/trace")[0]
+    rows = unpack_array(tr["rows"])
+    assert rows.shape[1] == len(tr["columns"]) and np.isfinite(rows).all()
+    with pytest.raises(ValueError, match="not a packed float64 array"):
+        unpack_array([1.0, 2.0])

@@ -75,3 +75,8 @@ def answer_latency_s(link: dict, window_samples: int) -> float:
         window = (window_samples + 2) * frame_time_s(8, br)
         answer = 3 * frame_time_s(8, br)
     return window + link["host_allowance_s"] + answer
+
+
+def answer_latency_steps(link: dict, window_samples: int, dt: float) -> int:
+    """answer_latency_s in whole samples of dt (s), rounded up: the drive applies gains on a sample."""
+    return math.ceil(answer_latency_s(link, window_samples) / dt - 1e-9)

@@ -1,8 +1,38 @@
 """JSON schemas of the record's channels, so Foxglove and plain MCAP readers open the file.
 
 /can/frames mirrors ROS 2's can_msgs/Frame (id, is_rtr, is_extended, is_error, dlc, data) and
-adds direction, bus channel, is_fd, the bus timestamp and a per-direction counter.
+adds direction, bus channel, is_fd, the bus timestamp and a per-direction counter. Numeric arrays
+(windows, truth traces) are objects {dtype, shape, base64}: the exact float64 bytes, which cost a
+tenth of a JSON number list to write and keep replay bit-exact.
 """
+
+import base64
+
+import numpy as np
+
+ARRAY = {
+    "type": "object",
+    "description": "numeric array: little-endian float64, row-major",
+    "properties": {
+        "dtype": {"type": "string", "enum": ["<f8"]},
+        "shape": {"type": "array", "items": {"type": "integer"}},
+        "base64": {"type": "string", "contentEncoding": "base64"},
+    },
+    "required": ["dtype", "shape", "base64"],
+}
+
+
+def pack_array(a) -> dict:
+    """The ARRAY record of a (any shape, cast to float64)."""
+    a = np.ascontiguousarray(a, dtype="<f8")
+    return {"dtype": "<f8", "shape": list(a.shape), "base64": base64.b64encode(a.data).decode("ascii")}
+
+
+def unpack_array(obj) -> np.ndarray:
+    """The array of an ARRAY record."""
+    if not isinstance(obj, dict) or obj.get("dtype") != "<f8":
+        raise ValueError(f"not a packed float64 array: {str(obj)[:80]}")
+    return np.frombuffer(base64.b64decode(obj["base64"]), dtype="<f8").reshape(obj["shape"])
 
 CAN_FRAME = {
     "title": "hil.CanFrame",
@@ -35,8 +65,9 @@ TUNER_CYCLE = {
         "step": {"type": "integer", "description": "sample of the tuning instant"},
         "t": {"type": "number", "description": "s"},
         "window_seq": {"type": ["integer", "null"]}, "gains_seq": {"type": ["integer", "null"]},
-        "states": {"type": "array", "description": "window (n+1) x [theta rad, w rad/s, ia A, ib A, integral rad]"},
-        "u": {"type": "array", "description": "voltage over each window step (V)"},
+        "states": {**ARRAY, "description": "window (n+1) x [theta rad, w rad/s, ia A, ib A, integral rad] "
+                   "(dc: [ia A, w rad/s, integral rad]), float64"},
+        "u": {**ARRAY, "description": "voltage over each window step (V), float64"},
         "state_before": {"type": "object", "description": "generator states at entry: rng (uint64), lozi"},
         "theta_before": {"type": "array"}, "gains_before": {"type": "array"},
         "theta": {"type": "array", "description": "identified Theta"}, "id_cost": {"type": "number"},
@@ -52,7 +83,9 @@ PLANT_TRACE = {
     "title": "hil.PlantTrace",
     "type": "object",
     "description": "in-process runs only: the emulator's truth at full rate over short windows",
-    "properties": {"t": {"type": "number"}, "columns": {"type": "array"}, "rows": {"type": "array"}},
+    "properties": {"t": {"type": "number", "description": "start of the span (s); -1 for the overview"},
+                   "columns": {"type": "array", "items": {"type": "string"}},
+                   "rows": {**ARRAY, "description": "rows x columns, float64"}},
 }
 
 CHANNELS = {

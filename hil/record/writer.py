@@ -17,7 +17,7 @@ import can
 
 from hil.protocol import codec as P
 from hil.record.mcapfast import FastWriter
-from hil.record.schemas import CHANNELS
+from hil.record.schemas import CHANNELS, pack_array
 
 CHUNK_BYTES = 16 * 1024
 
@@ -106,7 +106,7 @@ class Recorder:
         obj = {
             "step": cycle.step, "t": cycle.step * dt if dt else None,
             "window_seq": getattr(window, "seq", None), "gains_seq": gains_seq,
-            "states": window.states.tolist(), "u": window.u.tolist(),
+            "states": pack_array(window.states), "u": pack_array(window.u),
             "state_before": cycle.state_before, "theta_before": cycle.theta_before,
             "gains_before": cycle.gains_before, "theta": cycle.theta, "id_cost": cycle.id_cost,
             "gains": cycle.gains, "pred_cost": cycle.pred_cost, "pred_violations": cycle.pred_violations,
@@ -118,7 +118,7 @@ class Recorder:
         self._put("/config", cfg)
 
     def trace(self, t0: float, columns: list[str], rows) -> None:
-        self._put("/plant/trace", {"t": t0, "columns": columns, "rows": [list(map(float, r)) for r in rows]})
+        self._put("/plant/trace", {"t": t0, "columns": columns, "rows": pack_array(rows)})
 
     def summary(self, s: dict) -> None:
         self.flush()

@@ -18,6 +18,7 @@ from hil.protocol.budget import frame_time_s  # noqa: E402
 from hil.record.audit import _msg  # noqa: E402
 from hil.record.reader import Log  # noqa: E402
 from hil.record.replay import run_config_of  # noqa: E402
+from hil.record.schemas import unpack_array  # noqa: E402
 
 BUDGET_US = 5000.0
 
@@ -62,18 +63,18 @@ def report(log: Log, out_dir: str | Path) -> dict:
     # speed with reference and an error inset
     fig, ax = plt.subplots(figsize=(9, 4.5))
     if overview:
-        a = np.array(overview["rows"])
+        a = unpack_array(overview["rows"])
         t, w, ref, u = a[:, 0], a[:, 2], a[:, 3], a[:, 4]
         ax.plot(t, w, lw=1, label="speed (true)")
         ax.plot(t, ref, "k--", lw=1, label="reference")
         err_t, err = t, ref - w
     else:
-        w = np.array([c["states"][-1][1] for c in cycles])
+        w = np.array([unpack_array(c["states"])[-1, 1] for c in cycles])
         ref = reference_profile(run["scenario"])(t_c)
         ax.plot(t_c, w, lw=1, label="speed (measured, window ends)")
         ax.plot(t_c, ref, "k--", lw=1, label="reference")
         err_t, err = t_c, ref - w
-        u = np.array([c["u"][-1] for c in cycles]) if cycles else np.zeros(0)
+        u = np.array([unpack_array(c["u"])[-1] for c in cycles]) if cycles else np.zeros(0)
         t = t_c
     ax.set_xlabel("t (s)")
     ax.set_ylabel("speed (rad/s)")
@@ -95,7 +96,7 @@ def report(log: Log, out_dir: str | Path) -> dict:
     if spans:
         fig, axes = plt.subplots(1, len(spans), figsize=(12, 3.5), sharey=True)
         for axi, tr in zip(np.atleast_1d(axes), spans, strict=True):
-            a = np.array(tr["rows"])
+            a = unpack_array(tr["rows"])
             vab, vbc = np.array([bldc.line_voltages(th, uu) for th, uu in zip(a[:, 1], a[:, 4], strict=True)]).T
             axi.plot(a[:, 0], vab, lw=0.7, label="Vab")
             axi.plot(a[:, 0], vbc, lw=0.7, label="Vbc")

@@ -13,7 +13,8 @@ import numpy as np
 
 from hil.models import bldc, dc
 from hil.optim import OptimizerState, hyper_vector, minimize
-from hil.tuner.costs import ID_HEADER, PRED_HEADER, PRED_MODES
+from hil.tuner.costs import ID_HEADER, PRED_HEADER, PRED_MODES, prediction_lead
+from hil.tuner.dc_costs import dc_prediction_lead
 
 # strategy -> (identification optimiser, prediction optimiser)
 STRATEGY_OPTIMIZERS = {"catscg": "code", "ode": "ode", "oga": "oga", "opso": "opso"}
@@ -43,9 +44,9 @@ class Cycle:
         return self.id_us + self.pred_us
 
 
-# motor kind -> (model module, state columns, identification kind, prediction kind)
-MODELS = {"bldc": (bldc, 5, "bldc_identification", "bldc_prediction"),
-          "dc": (dc, 3, "dc_tuner_identification", "dc_tuner_prediction")}
+# motor kind -> (model module, state columns, identification kind, prediction kind, lead kernel)
+MODELS = {"bldc": (bldc, 5, "bldc_identification", "bldc_prediction", prediction_lead),
+          "dc": (dc, 3, "dc_tuner_identification", "dc_tuner_prediction", dc_prediction_lead)}
 
 
 def theta_bounds(motor: dict, ident: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -64,13 +65,18 @@ def theta_bounds(motor: dict, ident: dict) -> tuple[np.ndarray, np.ndarray, np.n
 class Catscg:
     """The host tuner of one drive (BLDC or DC model): window in, gains out."""
 
-    def __init__(self, motor: dict, tuner: dict, seed: int):
+    def __init__(self, motor: dict, tuner: dict, seed: int, lead_s: float = 0.0):
+        """lead_s: time (s) from a tuning instant to the arrival of its gains at the drive; the
+        prediction then starts from the model's state at that arrival, under the gains in force
+        (0: the paper's loop, gains act at the tuning instant)."""
         if tuner["strategy"] == "fixed":
             raise ValueError("strategy 'fixed' has no tuner")
         self.dt = tuner["dt_s"]
         self.n_w = round(tuner["window_s"] / self.dt)
         self.pred_dt = tuner["prediction"]["dt_s"] or self.dt
         self.n_f = round(tuner["horizon_s"] / self.pred_dt)
+        self.n_lead = round(lead_s / self.pred_dt)
+        self.n_ref = self.n_lead + self.n_f   # reference points a cycle takes, spaced pred_dt
         default = STRATEGY_OPTIMIZERS[tuner["strategy"]]
         self.identifier = tuner["identifier"] or default
         self.predictor = tuner["predictor"] or default
@@ -84,7 +90,7 @@ class Catscg:
         self.k_lo = np.array([pred["kp"][0], pred["ki"][0]])
         self.k_hi = np.array([pred["kp"][1], pred["ki"][1]])
         self.state = OptimizerState.from_seed(seed, TUNER_STREAM)
-        _model, self.n_state, self.id_kind, self.pred_kind = MODELS[motor["kind"]]
+        _model, self.n_state, self.id_kind, self.pred_kind, self._lead = MODELS[motor["kind"]]
         self.n_theta = self.id_lo.size
         pp = float(motor.get("pole_pairs", 1))
         mode = 0.0 if ident["integration"] == "backward" else 1.0
@@ -103,7 +109,7 @@ class Catscg:
         """
         memory = (self.state, self.theta.copy(), self.gains.copy())
         self.state = OptimizerState.from_seed(0, TUNER_STREAM)
-        self.cycle(0, np.zeros((self.n_w + 1, self.n_state)), np.zeros(self.n_w), np.zeros(self.n_f))
+        self.cycle(0, np.zeros((self.n_w + 1, self.n_state)), np.zeros(self.n_w), np.zeros(self.n_ref))
         self.state, self.theta, self.gains = memory
 
     def cycle(self, step: int, states: np.ndarray, u: np.ndarray, ref: np.ndarray) -> Cycle:
@@ -111,13 +117,13 @@ class Catscg:
 
         states: (n_w+1, n_state) measured, ending at the tuning instant: bldc [theta, w, ia, ib,
         integral], dc [ia, w, integral];
-        u: (n_w,) voltage (V) applied over each window step; ref: (n_f,) reference (rad/s) at the
-        prediction steps ahead (spaced pred_dt).
+        u: (n_w,) voltage (V) applied over each window step; ref: (n_ref,) reference (rad/s) at
+        the tuning instant and the points after it, spaced pred_dt (the lead, then the horizon).
         """
         ns = self.n_state
-        if states.shape != (self.n_w + 1, ns) or u.shape != (self.n_w,) or ref.shape != (self.n_f,):
+        if states.shape != (self.n_w + 1, ns) or u.shape != (self.n_w,) or ref.shape != (self.n_ref,):
             raise ValueError(f"window shapes {states.shape}, {u.shape}, {ref.shape}; expected "
-                             f"({self.n_w + 1}, {ns}), ({self.n_w},), ({self.n_f},)")
+                             f"({self.n_w + 1}, {ns}), ({self.n_w},), ({self.n_ref},)")
         before = self.state.snapshot()
         theta_before, gains_before = self.theta.tolist(), self.gains.tolist()
         t0 = time.perf_counter_ns()
@@ -130,8 +136,13 @@ class Catscg:
         p = self._ctx_pred
         nt = self.n_theta
         p[PRED_HEADER:PRED_HEADER + nt] = ident.x
-        p[PRED_HEADER + nt:PRED_HEADER + nt + ns] = states[-1]
-        p[PRED_HEADER + nt + ns:] = ref
+        x0 = states[-1]
+        if self.n_lead:
+            h = p[:PRED_HEADER]
+            x0 = self._lead(ident.x, np.ascontiguousarray(x0), self.gains, np.ascontiguousarray(ref[:self.n_lead]),
+                            h[0], h[1], h[3], h[4], h[5])
+        p[PRED_HEADER + nt:PRED_HEADER + nt + ns] = x0
+        p[PRED_HEADER + nt + ns:] = ref[self.n_lead:]
         pred = minimize(self.predictor, self.pred_kind, p, self.k_lo, self.k_hi,
                         self.hyper_pred, self.state, elite=self.gains)
         t2 = time.perf_counter_ns()

@@ -118,3 +118,20 @@ def prediction_costs(gains, ctx, cost, viol):
         if not math.isfinite(cost[i]):
             cost[i] = math.inf
             viol[i] += 1.0
+
+
+@nb.njit(cache=True)
+def prediction_lead(th, x0, gains, ref, pp, dt, u_min, u_max, mode):
+    """State (5,) of the model (21) under the PI law (22) with the gains in force, after len(ref)
+    steps of dt (s) from x0: where the drive will be when new gains arrive (latency compensation)."""
+    x = x0.copy()
+    for k in range(ref.size):
+        err = ref[k] - x[1]
+        u, _dv = constrain(gains[0] * err + gains[1] * x[4], u_min, u_max, mode)
+        d0, d1, d2, d3 = bldc.rates(x[0], x[1], x[2], x[3], u, th, pp)
+        x[0] += dt * d0
+        x[1] += dt * d1
+        x[2] += dt * d2
+        x[3] += dt * d3
+        x[4] += dt * err
+    return x

@@ -82,3 +82,18 @@ def dc_prediction_costs(gains, ctx, cost, viol):
         if not math.isfinite(cost[i]):
             cost[i] = math.inf
             viol[i] += 1.0
+
+
+@nb.njit(cache=True)
+def dc_prediction_lead(th, x0, gains, ref, pp, dt, u_min, u_max, mode):
+    """State (3,) of the DC model under the PI law with the gains in force after len(ref) steps
+    of dt (s) from x0 (latency compensation; pp unused, kept for a common signature)."""
+    x = x0.copy()
+    for k in range(ref.size):
+        err = ref[k] - x[1]
+        u, _dv = constrain(gains[0] * err + gains[1] * x[2], u_min, u_max, mode)
+        d0, d1 = dc.rates_theta(x[0], x[1], u, th)
+        x[0] += dt * d0
+        x[1] += dt * d1
+        x[2] += dt * err
+    return x

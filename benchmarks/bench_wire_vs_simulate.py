@@ -1,0 +1,107 @@
+"""ISE of `hil bench` (lockstep, in-process virtual bus) against `hil simulate`, per seed.
+
+What the wire costs the tuner: the realistic link (wire quantisation and the modelled answer
+latency, configs/bench/lockstep-virtual.yaml) and its parts, against the in-process loop on the
+same seeds. A `noise floor` variant re-runs `hil simulate` with the initial kp 2 % off (it acts
+for the first 50 us only): how far single seeds move when nothing but the optimisers' path changes.
+
+  python benchmarks/bench_wire_vs_simulate.py                   # seeds 1..30, NOC and DOC, ~5 min
+  python benchmarks/bench_wire_vs_simulate.py --seeds 5 --variants wire_latency
+
+Prints one JSON object: per scenario the reference mean ISE and, per variant, the mean ISE, the
+difference of the means (%) and the largest single-seed differences (%).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from multiprocessing import Pool
+
+BENCH = "configs/bench/lockstep-virtual.yaml"
+TUNER = "catscg-period-horizon"
+VARIANTS = {   # name -> bench --set overrides (None: hil simulate with these run overrides)
+    "wire_latency": ["link.quantization=wire", "link.model_latency=true"],
+    "wire_only": ["link.quantization=wire", "link.model_latency=false"],
+    "latency_only": ["link.quantization=exact", "link.model_latency=true"],
+    "wire_latency_compensated": ["link.quantization=wire", "link.model_latency=true", "link.compensate_latency=true"],
+    "noise_floor": None,
+}
+
+
+def _simulate(seed: int, scenario: str, sets: list[str]) -> float:
+    from hil.config import build_run
+    from hil.simulate import run_closed_loop
+
+    return run_closed_loop(build_run(None, scenario=scenario, tuner=TUNER, seed=seed, sets=sets)).ise
+
+
+def _bench(seed: int, scenario: str, sets: list[str]) -> float:
+    from hil.bench import Host, open_bus, spawn_drive
+    from hil.config import load_bench
+
+    sets = sets + [f"run.seed={seed}", f"run.scenario={scenario}", f"run.tuner={TUNER}"]
+    bench = load_bench(BENCH, sets)
+    bus = open_bus(bench)
+    try:
+        host = Host(bench, bus)
+        drive, _ = spawn_drive(bench, BENCH, sets, None)
+        host.attach()
+        host.start()
+        host.run()
+        drive.join(10)
+        return host.summary()["ise"]
+    finally:
+        bus.shutdown()
+
+
+def _job(job: tuple) -> tuple:
+    variant, seed, scenario = job
+    if variant == "reference":
+        return job, _simulate(seed, scenario, [])
+    if variant == "noise_floor":
+        return job, _simulate(seed, scenario, ["tuner.initial_gains.kp=51"])
+    return job, _bench(seed, scenario, list(VARIANTS[variant]))
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--seeds", type=int, default=30, help="seeds 1..N (default 30)")
+    ap.add_argument("--scenarios", default="noc,doc", help="comma-separated (default noc,doc)")
+    ap.add_argument("--variants", default=",".join(VARIANTS), help=f"comma-separated of {', '.join(VARIANTS)}")
+    ap.add_argument("--workers", type=int, default=2)
+    args = ap.parse_args()
+    variants = args.variants.split(",")
+    unknown = [v for v in variants if v not in VARIANTS]
+    if unknown:
+        ap.error(f"unknown variant(s) {unknown}; choose from {list(VARIANTS)}")
+    scenarios = args.scenarios.split(",")
+    jobs = [(v, s, sc) for v in ["reference", *variants] for sc in scenarios for s in range(1, args.seeds + 1)]
+    ise = {}
+    with Pool(args.workers) as pool:
+        for i, (job, value) in enumerate(pool.imap_unordered(_job, jobs), 1):
+            ise[job] = value
+            print(f"\r{i}/{len(jobs)} runs", end="", file=sys.stderr, flush=True)
+    print(file=sys.stderr)
+    seeds = range(1, args.seeds + 1)
+    out = {"seeds": args.seeds, "tuner": TUNER, "bench": BENCH, "scenarios": {}}
+    for sc in scenarios:
+        ref = [ise[("reference", s, sc)] for s in seeds]
+        row = {"reference_mean_ise": sum(ref) / len(ref), "variants": {}}
+        for v in variants:
+            val = [ise[(v, s, sc)] for s in seeds]
+            diff = [100.0 * (a / b - 1.0) for a, b in zip(val, ref, strict=True)]
+            row["variants"][v] = {
+                "mean_ise": sum(val) / len(val),
+                "mean_diff_pct": 100.0 * (sum(val) / sum(ref) - 1.0),
+                "seed_diff_pct_min": min(diff), "seed_diff_pct_max": max(diff),
+                "seeds_within_1pct": sum(abs(d) < 1.0 for d in diff),
+            }
+        out["scenarios"][sc] = row
+    print(json.dumps(out, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
