@@ -39,11 +39,18 @@ class PlantRunner:
         self.ise_first = 0.0
         self.n_w = window_steps
         self.hist = np.zeros((0, N_TRACE))
-        self.decimate = decimate
-        # (t0, t1) spans (s) in which every fine_every-th row is kept as well (full-rate plots)
-        self.fine = [(round(a / self.dt), round(b / self.dt)) for a, b in fine_spans]
-        self.fine_every = fine_every
-        self.kept: list[np.ndarray] = []
+        # samples whose trace rows are kept (plots): every decimate-th, and every fine_every-th
+        # inside the (t0, t1) spans (s) of fine_spans (full-rate plots); one sorted index array
+        self._keep = np.zeros(0, dtype=np.int64)
+        if decimate:
+            mask = np.zeros(self.n_steps, dtype=bool)
+            mask[::decimate] = True
+            for a, b in fine_spans:
+                k0 = round(a / self.dt)
+                mask[k0 + (-k0) % fine_every:round(b / self.dt):fine_every] = True
+            self._keep = np.flatnonzero(mask)
+        self._kept = np.empty((self._keep.size, N_TRACE))
+        self._next_keep = 0   # rows of _kept filled so far
         self._trace = np.empty((max_chunk, N_TRACE))
         self._meas = np.empty(5)
         self._advance(0)  # load the kernel now, not inside a timed run
@@ -68,14 +75,12 @@ class PlantRunner:
             if self.k < self.n_first:
                 self.ise_first += d
             tr = self._trace[:n]
-            if self.decimate:
-                rows = np.arange((-self.k) % self.decimate, n, self.decimate)
-                for k0, k1 in self.fine:
-                    if self.k < k1 and self.k + n > k0:
-                        ks = np.arange(max(k0, self.k), min(k1, self.k + n))
-                        ks = ks[ks % self.fine_every == 0]
-                        rows = np.union1d(rows, ks - self.k)
-                self.kept.append(np.column_stack([(self.k + rows) * self.dt, tr[rows]]))
+            if self._next_keep < self._keep.size:
+                i0 = self._next_keep
+                i1 = int(np.searchsorted(self._keep, self.k + n))
+                if i1 > i0:
+                    self._kept[i0:i1] = tr[self._keep[i0:i1] - self.k]
+                self._next_keep = i1
             if self.n_w:
                 self.hist = np.concatenate([self.hist, tr])[-self.n_w:]
             self.k += n
@@ -111,4 +116,15 @@ class PlantRunner:
         return self.k >= self.n_steps
 
     def trace(self) -> np.ndarray | None:
-        return np.vstack(self.kept) if self.kept else None
+        """Kept rows so far: time (s), then firmware_sim.plant.TRACE_COLUMNS; None if none kept."""
+        n = self._next_keep
+        if n == 0:
+            return None
+        return np.column_stack([self._keep[:n] * self.dt, self._kept[:n]])
+
+    def kept_rows(self, k0: int, k1: int, every: int = 1) -> np.ndarray:
+        """Kept rows (as trace()) of the samples k0 <= k < k1 that are multiples of `every`."""
+        i0, i1 = np.searchsorted(self._keep[:self._next_keep], [k0, k1])
+        ks = self._keep[i0:i1]
+        sel = ks % every == 0
+        return np.column_stack([ks[sel] * self.dt, self._kept[i0:i1][sel]])

@@ -72,9 +72,12 @@ def run_closed_loop(cfg: dict, *, strategy: str | None = None, gains: tuple[floa
     instants = tuning_steps(tcfg, runner.n_steps) if tuner else []
     pending: list[tuple[int, np.ndarray]] = []
     cycles: list[Cycle] = []
+    spans_due = list(spans)   # recorded as each span completes, so the writer works while we run
     t_wall = time.perf_counter()
     for k_l in instants:
         _advance_applying(runner, k_l, pending)
+        if spans_due and runner.k * runner.dt >= spans_due[0][1]:
+            record_truth(recorder, runner, [spans_due.pop(0)], overview=False)
         states, u = runner.window()
         ref = runner.reference_ahead(tuner.n_ref, tuner.pred_dt)
         c = tuner.cycle(int(k_l), states, u, ref)
@@ -85,7 +88,7 @@ def run_closed_loop(cfg: dict, *, strategy: str | None = None, gains: tuple[floa
     _advance_applying(runner, runner.n_steps, pending)
     wall = time.perf_counter() - t_wall
     if recorder is not None:
-        record_truth(recorder, runner.trace())
+        record_truth(recorder, runner, spans_due)
     return RunResult(ise=runner.ise, ise_first_5ms=runner.ise_first, sim_s=round(runner.n_steps * runner.dt, 9),
                      wall_s=wall, cycles=cycles, final_gains=runner.gains.tolist(), trace=runner.trace())
 
@@ -96,16 +99,17 @@ TRACE_OVERVIEW_S = 1e-3                  # and every 1 ms over the whole run
 TRUTH_COLUMNS = ["t", "theta", "w_true", "ref", "u"]
 
 
-def record_truth(recorder, trace: np.ndarray) -> None:
-    """The emulator's truth for the report: the full-rate spans and a 1 ms overview."""
+def record_truth(recorder, runner: PlantRunner, spans=TRACE_WINDOWS_S, overview: bool = True) -> None:
+    """The emulator's truth for the report: the full-rate spans (t0, t1) (s) and a 1 ms overview."""
     cols = [0, 1, 7, 8, 6]    # t, theta (measured), w_true, ref, u
-    t = trace[:, 0]
-    for lo, hi in TRACE_WINDOWS_S:
-        sel = (t >= lo) & (t < hi)
-        if sel.any():
-            recorder.trace(lo, TRUTH_COLUMNS, trace[sel][:, cols])
-    on_grid = np.isclose(np.mod(t + 1e-12, TRACE_OVERVIEW_S), 0.0, atol=1e-9)
-    recorder.trace(-1.0, TRUTH_COLUMNS, trace[on_grid][:, cols])
+    dt = runner.dt
+    for lo, hi in spans:
+        rows = runner.kept_rows(round(lo / dt), round(hi / dt), TRACE_DECIMATE)
+        if rows.size:
+            recorder.trace(lo, TRUTH_COLUMNS, rows[:, cols])
+    if overview:
+        rows = runner.kept_rows(0, runner.n_steps, round(TRACE_OVERVIEW_S / dt))
+        recorder.trace(-1.0, TRUTH_COLUMNS, rows[:, cols])
 
 
 @dataclass

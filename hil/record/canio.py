@@ -20,7 +20,8 @@ class MCAPWriter(MessageWriter):
     """Writes every received message to the record's /can/frames channel (direction rx)."""
 
     def __init__(self, file: Any, **kwargs: Any) -> None:
-        self._rec = Recorder(file, node_id=kwargs.get("node_id"))
+        # in process: python-can reads file_size() while logging (size-based rollover)
+        self._rec = Recorder(file, node_id=kwargs.get("node_id"), background=False)
 
     def on_message_received(self, msg: can.Message) -> None:
         self._rec.frame("tx" if msg.is_rx is False else "rx", msg)

@@ -34,7 +34,7 @@ def _rec(op: int, body: bytes) -> bytes:
 class FastWriter:
     """Same calls as mcap.writer.Writer for what the recorder uses."""
 
-    def __init__(self, f: IO[bytes], chunk_size: int = 16 * 1024, level: int = 3):
+    def __init__(self, f: IO[bytes], chunk_size: int = 16 * 1024, level: int = 1):
         self._f = f
         self._chunk_size = chunk_size
         self._zstd = zstandard.ZstdCompressor(level=level)
@@ -79,9 +79,9 @@ class FastWriter:
         if self._t1 is None or log_time > self._t1:
             self._t1 = log_time
         if len(buf) >= self._chunk_size:
-            self._flush_chunk()
+            self.flush_chunk()
 
-    def _flush_chunk(self) -> None:
+    def flush_chunk(self) -> None:
         if not self._buf:
             return
         records = bytes(self._buf)
@@ -111,7 +111,7 @@ class FastWriter:
         self._f.flush()
 
     def finish(self) -> None:
-        self._flush_chunk()
+        self.flush_chunk()
         self._f.write(_rec(OP_DATA_END, struct.pack("<I", 0)))   # 0: data section CRC not computed
         summary_start = self._f.tell()
         groups = []

@@ -8,8 +8,6 @@ tenth of a JSON number list to write and keep replay bit-exact.
 
 import base64
 
-import numpy as np
-
 ARRAY = {
     "type": "object",
     "description": "numeric array: little-endian float64, row-major",
@@ -22,14 +20,29 @@ ARRAY = {
 }
 
 
+def pack_bytes(raw: bytes, shape) -> dict:
+    """The ARRAY record of raw little-endian float64 bytes of the given shape (no numpy needed:
+    the writer process does not import it)."""
+    return {"dtype": "<f8", "shape": list(shape), "base64": base64.b64encode(raw).decode("ascii")}
+
+
+def array_bytes(a) -> tuple[bytes, tuple]:
+    """(raw little-endian float64 bytes, shape) of a, for pack_bytes."""
+    import numpy as np
+
+    a = np.ascontiguousarray(a, dtype="<f8")
+    return a.tobytes(), a.shape
+
+
 def pack_array(a) -> dict:
     """The ARRAY record of a (any shape, cast to float64)."""
-    a = np.ascontiguousarray(a, dtype="<f8")
-    return {"dtype": "<f8", "shape": list(a.shape), "base64": base64.b64encode(a.data).decode("ascii")}
+    return pack_bytes(*array_bytes(a))
 
 
-def unpack_array(obj) -> np.ndarray:
-    """The array of an ARRAY record."""
+def unpack_array(obj):
+    """The numpy array of an ARRAY record."""
+    import numpy as np
+
     if not isinstance(obj, dict) or obj.get("dtype") != "<f8":
         raise ValueError(f"not a packed float64 array: {str(obj)[:80]}")
     return np.frombuffer(base64.b64decode(obj["base64"]), dtype="<f8").reshape(obj["shape"])

@@ -1,103 +1,100 @@
 """Recorder: writes the MCAP record of a run as it goes (small zstd chunks, indexed, summary at finish).
 
-Frames are queued (a list append) and written at the next flush(), which the host calls right
-after it has answered a window, so the writing overlaps the drive's simulation instead of delaying
-the answer. No writer thread: on one interpreter it would take the GIL from the host exactly when
-frames arrive. A killed process loses the queued frames (one window at most), the open chunk
-(chunk_size bytes of records) and the footer; reader.read_log recovers everything before that.
+The run's process only queues what happened, as plain values with their times, and hands each
+batch over a pipe to a writer process (hil.record.sink), which makes the JSON records, the zstd
+chunks and the index on the other core. The host flushes right after it has answered a window,
+so even the hand-over overlaps the drive's simulation. With background=False (the python-can
+plug-in, or where a child process is not allowed) the same sink runs in process.
+
+If the run's process dies (SIGKILL), the writer sees its input close, writes the open chunk and
+stops without a footer: the record holds every batch handed over before the kill (at most
+BATCH_ITEMS items are lost) and reads as truncated. A killed writer loses its open chunk and the
+footer; reader.read_log recovers everything before that.
 """
 
 from __future__ import annotations
 
-import json
+import fcntl
+import logging
+import select
+import subprocess
+import sys
 import time
 from pathlib import Path
 
 import can
 
-from hil.protocol import codec as P
-from hil.record.mcapfast import FastWriter
-from hil.record.schemas import CHANNELS, pack_array
+from hil.record.schemas import array_bytes
+from hil.record.sink import FLAG_ERROR, FLAG_EXTENDED, FLAG_FD, FLAG_REMOTE, Sink, encode_batch
 
 CHUNK_BYTES = 16 * 1024
-
-
-def _b(v) -> str:
-    return "true" if v else "false"
-
-
-def frame_json(direction: str, m: can.Message, counter: int, channel: str, timestamp: float) -> bytes:
-    """The /can/frames record of m, formatted directly (json.dumps costs twice as much on the hot path)."""
-    return (f'{{"timestamp":{timestamp!r},"id":{m.arbitration_id},"is_rtr":{_b(m.is_remote_frame)},'
-            f'"is_extended":{_b(m.is_extended_id)},"is_error":{_b(m.is_error_frame)},"is_fd":{_b(m.is_fd)},'
-            f'"dlc":{m.dlc},"data":[{",".join(map(str, m.data))}],"direction":"{direction}",'
-            f'"channel":{json.dumps(channel)},"counter":{counter}}}').encode()
+BATCH_ITEMS = 32            # items per hand-over to the writer process (one pipe write each)
+PIPE_BYTES = 1 << 20        # the pipe holds this much while the writer starts (Linux F_SETPIPE_SZ)
+log = logging.getLogger("hil.record")
 
 
 class Recorder:
-    """The MCAP writer of one run. Frames are decoded with the DBC when they belong to `node`."""
+    """The MCAP record of one run. Frames are decoded with the DBC when they belong to `node_id`
+    and the caller has not decoded them. background: write in a writer process (default)."""
 
     def __init__(self, path: str | Path, node_id: int | None = None, chunk_size: int = CHUNK_BYTES,
-                 bus_channel: str = ""):
+                 bus_channel: str = "", background: bool = True):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._f = open(self.path, "wb")  # noqa: SIM115 - closed in finish()
-        self._w = FastWriter(self._f, chunk_size=chunk_size)
-        self._w.start(profile="", library="hil-bench")
-        self._ch = {}
-        for topic, schema in CHANNELS.items():
-            sid = self._w.register_schema(name=schema["title"], encoding="jsonschema",
-                                          data=json.dumps(schema).encode())
-            self._ch[topic] = self._w.register_channel(topic=topic, message_encoding="json", schema_id=sid)
-        self._codec = P.Codec(node_id) if node_id is not None else None
-        self._counters = {"tx": 0, "rx": 0}
-        self._seq = 0
-        self.bus_channel = bus_channel
+        f = open(self.path, "wb")  # noqa: SIM115 - handed to the sink, which closes it
+        self._pending: list[tuple] = []
+        self._failed = False
         self.bytes_written = 0
         self.closed = False
-        self._pending: list[tuple] = []
-
-    def _put(self, topic: str, obj: dict | bytes, log_time_ns: int | None = None) -> None:
-        data = obj if isinstance(obj, bytes) else json.dumps(obj, separators=(",", ":")).encode()
-        t = log_time_ns if log_time_ns is not None else time.time_ns()
-        self._w.add_message(self._ch[topic], log_time=t, data=data, publish_time=t, sequence=self._seq)
-        self._seq += 1
+        self._proc = self._sink = None
+        if background:
+            cmd = [sys.executable, "-m", "hil.record.sink", str(f.fileno()),
+                   "-" if node_id is None else str(node_id), str(chunk_size), bus_channel]
+            # stdout: never written; its end of file tells finish() the writer is done, at once
+            # (Popen.wait with a timeout polls with growing sleeps)
+            self._proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                          pass_fds=(f.fileno(),))
+            f.close()   # the writer holds its own descriptor
+            try:
+                fcntl.fcntl(self._proc.stdin.fileno(), 1031, PIPE_BYTES)   # F_SETPIPE_SZ
+            except OSError:
+                pass    # a smaller pipe only means the first hand-overs may wait for the writer
+        else:
+            self._sink = Sink(f, node_id, chunk_size, bus_channel)
 
     def frame(self, direction: str, m: can.Message, name: str | None = None, signals: dict | None = None) -> None:
-        """Queue a frame exactly as on the bus, and its decoded signals, for the next flush().
+        """Queue a frame exactly as on the bus (direction "tx" or "rx"), with its decoded signals
+        when the caller has them, for the next flush()."""
+        flags = (FLAG_EXTENDED * m.is_extended_id | FLAG_REMOTE * m.is_remote_frame
+                 | FLAG_ERROR * m.is_error_frame | FLAG_FD * m.is_fd)
+        self._pending.append(("frame", direction, m.arbitration_id, bytes(m.data), flags, m.dlc, m.channel,
+                              name, signals, float(m.timestamp or time.time())))
 
-        name and signals: the frame already decoded by the caller (the host has decoded it);
-        else the recorder decodes it with the DBC when it belongs to the recorder's node.
-        """
-        self._pending.append((direction, m, name, signals, float(m.timestamp or time.time())))
-
-    def flush(self) -> None:
-        """Write the queued frames."""
+    def flush(self, force: bool = False) -> None:
+        """Hand the queued items over: in process at once; to the writer process once
+        BATCH_ITEMS have gathered, or when forced (summary, finish)."""
+        if not self._pending or self._failed:
+            return
+        if self._sink is not None:
+            pending, self._pending = self._pending, []
+            for item in pending:
+                self._sink.handle(item)
+            return
+        if not force and len(self._pending) < BATCH_ITEMS:
+            return
         pending, self._pending = self._pending, []
-        for item in pending:
-            self._write_frame(*item)
+        try:
+            self._proc.stdin.write(encode_batch(pending))
+            self._proc.stdin.flush()
+        except (BrokenPipeError, OSError) as e:
+            self._lost(e)
 
-    def _write_frame(self, direction: str, m: can.Message, name, signals, ts: float) -> None:
-        t_ns = int(ts * 1e9)
-        self._put("/can/frames", frame_json(direction, m, self._counters[direction],
-                                            str(self.bus_channel or m.channel or ""), ts), t_ns)
-        self._counters[direction] += 1
-        if name is None and self._codec is not None:
-            try:
-                f = self._codec.decode(m)
-            except P.ProtocolError:
-                return
-            if f is not None:
-                name, signals = f.name, f.signals
-        if name is not None and "remote" not in signals:
-            self._put("/can/signals", {"message": name, "node": (m.arbitration_id >> P.NODE_SHIFT) & P.NODE_MASK,
-                                       "direction": direction, "signals": signals}, t_ns)
+    def _lost(self, e: Exception) -> None:
+        if not self._failed:
+            log.error("recorder: the writer process is gone (%s); %s keeps what it wrote", e, self.path)
+            self._failed = True
 
     def cycle(self, window, cycle, gains_seq: int | None = None, dt: float | None = None) -> None:
-        self.flush()
-        self._cycle(window, cycle, gains_seq, dt)
-
-    def _cycle(self, window, cycle, gains_seq, dt) -> None:
         """One tuner decision with everything needed to re-run it (hil replay).
 
         The reference ahead is not stored: replay derives it from the recorded scenario, as the
@@ -106,28 +103,50 @@ class Recorder:
         obj = {
             "step": cycle.step, "t": cycle.step * dt if dt else None,
             "window_seq": getattr(window, "seq", None), "gains_seq": gains_seq,
-            "states": pack_array(window.states), "u": pack_array(window.u),
             "state_before": cycle.state_before, "theta_before": cycle.theta_before,
             "gains_before": cycle.gains_before, "theta": cycle.theta, "id_cost": cycle.id_cost,
             "gains": cycle.gains, "pred_cost": cycle.pred_cost, "pred_violations": cycle.pred_violations,
             "evaluations": cycle.evaluations, "id_us": cycle.id_us, "pred_us": cycle.pred_us,
         }
-        self._put("/tuner/cycles", obj)
+        states, shape = array_bytes(window.states)
+        self._pending.append(("cycle", time.time_ns(), obj, states, shape, array_bytes(window.u)[0]))
+        self.flush()
+
+    def _json(self, topic: str, obj: dict) -> None:
+        self._pending.append(("json", topic, obj, time.time_ns()))
 
     def config(self, cfg: dict) -> None:
-        self._put("/config", cfg)
+        self._json("/config", cfg)
 
     def trace(self, t0: float, columns: list[str], rows) -> None:
-        self._put("/plant/trace", {"t": t0, "columns": columns, "rows": pack_array(rows)})
+        """Rows (n, len(columns)) of the emulator's truth from t0 (s); t0 = -1: the overview."""
+        raw, shape = array_bytes(rows)
+        self._pending.append(("trace", time.time_ns(), t0, list(columns), raw, shape))
 
     def summary(self, s: dict) -> None:
-        self.flush()
-        self._put("/summary", s)
+        self._json("/summary", s)
+        self.flush(force=True)
 
-    def finish(self) -> None:
-        if not self.closed:
+    def finish(self, timeout_s: float = 60.0) -> None:
+        """Write everything queued, the summary section and the footer; wait for the writer."""
+        if self.closed:
+            return
+        if self._sink is not None:
             self.flush()
-            self._w.finish()
-            self.bytes_written = self._f.tell()
-            self._f.close()
-            self.closed = True
+            self._sink.finish()
+        else:
+            self.flush(force=True)
+            try:
+                self._proc.stdin.write(encode_batch([]))   # the empty batch: finish
+                self._proc.stdin.close()
+            except (BrokenPipeError, OSError) as e:
+                self._lost(e)
+            if not select.select([self._proc.stdout], [], [], timeout_s)[0]:
+                log.error("recorder: the writer process did not finish in %s s; killed", timeout_s)
+                self._proc.kill()
+            rc = self._proc.wait()
+            self._proc.stdout.close()
+            if rc != 0:
+                log.error("recorder: the writer process exited with %s; %s may lack its footer", rc, self.path)
+        self.closed = True
+        self.bytes_written = self.path.stat().st_size

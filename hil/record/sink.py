@@ -1,0 +1,150 @@
+"""The recorder's writing half: queued items in, MCAP records out (JSON, zstd chunks, index).
+
+Runs inside the run's process (writer.Recorder with background=False) or as its own process,
+`python -m hil.record.sink FD NODE CHUNK CHANNEL`, reading length-prefixed pickled batches on
+stdin. It imports no numpy and, unless it must decode frames itself, no cantools, so it starts
+in a few tens of ms beside a run. Items (plain values, built by writer.Recorder):
+  ("frame", direction, id, data, flags, dlc, channel, name, signals, bus time s)
+  ("cycle", time ns, record, states bytes, states shape, u bytes)
+  ("trace", time ns, t0 s, columns, rows bytes, rows shape)
+  ("json", topic, record, time ns)
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import pickle
+import signal
+import struct
+import sys
+
+from hil.record.mcapfast import FastWriter
+from hil.record.schemas import CHANNELS, pack_bytes
+
+FLAG_EXTENDED, FLAG_REMOTE, FLAG_ERROR, FLAG_FD = 1, 2, 4, 8
+_LEN = struct.Struct("<I")
+NODE_SHIFT, NODE_MASK = 5, 0x3F   # as hil.protocol.codec (not imported here: it loads cantools)
+
+
+def _b(flags: int, bit: int) -> str:
+    return "true" if flags & bit else "false"
+
+
+def frame_json(direction: str, arbitration_id: int, data: bytes, flags: int, dlc: int, counter: int,
+               channel: str, timestamp: float) -> bytes:
+    """The /can/frames record, formatted directly (json.dumps costs twice as much)."""
+    return (f'{{"timestamp":{timestamp!r},"id":{arbitration_id},"is_rtr":{_b(flags, FLAG_REMOTE)},'
+            f'"is_extended":{_b(flags, FLAG_EXTENDED)},"is_error":{_b(flags, FLAG_ERROR)},'
+            f'"is_fd":{_b(flags, FLAG_FD)},"dlc":{dlc},"data":[{",".join(map(str, data))}],'
+            f'"direction":"{direction}","channel":{json.dumps(channel)},"counter":{counter}}}').encode()
+
+
+class Sink:
+    """Writes items to an open binary file as one MCAP record."""
+
+    def __init__(self, f, node_id: int | None, chunk_size: int, bus_channel: str):
+        self._f = f
+        self._w = FastWriter(f, chunk_size=chunk_size)
+        self._w.start(profile="", library="hil-bench")
+        self._ch = {}
+        for topic, schema in CHANNELS.items():
+            sid = self._w.register_schema(name=schema["title"], encoding="jsonschema",
+                                          data=json.dumps(schema).encode())
+            self._ch[topic] = self._w.register_channel(topic=topic, message_encoding="json", schema_id=sid)
+        self._node_id = node_id
+        self._codec = None
+        self._counters = {"tx": 0, "rx": 0}
+        self._seq = 0
+        self.bus_channel = bus_channel
+
+    def _put(self, topic: str, obj: dict | bytes, t_ns: int) -> None:
+        data = obj if isinstance(obj, bytes) else json.dumps(obj, separators=(",", ":")).encode()
+        self._w.add_message(self._ch[topic], log_time=t_ns, data=data, publish_time=t_ns, sequence=self._seq)
+        self._seq += 1
+
+    def handle(self, item: tuple) -> None:
+        kind = item[0]
+        if kind == "frame":
+            self._frame(*item[1:])
+        elif kind == "cycle":
+            _k, t_ns, obj, states, shape, u = item
+            self._put("/tuner/cycles", dict(obj, states=pack_bytes(states, shape), u=pack_bytes(u, (len(u) // 8,))),
+                      t_ns)
+        elif kind == "trace":
+            _k, t_ns, t0, columns, rows, shape = item
+            self._put("/plant/trace", {"t": t0, "columns": columns, "rows": pack_bytes(rows, shape)}, t_ns)
+        else:   # ("json", topic, obj, t_ns)
+            self._put(item[1], item[2], item[3])
+
+    def _frame(self, direction, arbitration_id, data, flags, dlc, channel, name, signals, ts) -> None:
+        t_ns = int(ts * 1e9)
+        self._put("/can/frames", frame_json(direction, arbitration_id, data, flags, dlc, self._counters[direction],
+                                            str(self.bus_channel or channel or ""), ts), t_ns)
+        self._counters[direction] += 1
+        if name is None and self._node_id is not None:
+            name, signals = self._decode(arbitration_id, data, flags, dlc, channel, ts)
+        if name is not None and "remote" not in signals:
+            self._put("/can/signals", {"message": name, "node": (arbitration_id >> NODE_SHIFT) & NODE_MASK,
+                                       "direction": direction, "signals": signals}, t_ns)
+
+    def _decode(self, arbitration_id, data, flags, dlc, channel, ts):
+        """(name, signals) of a frame of the recorder's node, or (None, None) (passive recording)."""
+        import can
+
+        from hil.protocol import codec as P
+
+        if self._codec is None:
+            self._codec = P.Codec(self._node_id)
+        m = can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=bool(flags & FLAG_EXTENDED),
+                        is_remote_frame=bool(flags & FLAG_REMOTE), is_error_frame=bool(flags & FLAG_ERROR),
+                        is_fd=bool(flags & FLAG_FD), dlc=dlc, channel=channel, timestamp=ts, check=False)
+        try:
+            f = self._codec.decode(m)
+        except P.ProtocolError:
+            return None, None
+        return (f.name, f.signals) if f is not None else (None, None)
+
+    def finish(self) -> None:
+        self._w.finish()
+        self._f.close()
+
+    def abandon(self) -> None:
+        """The run's process is gone: keep what arrived (the open chunk too), no footer."""
+        self._w.flush_chunk()
+        self._f.close()
+
+
+def _read_exact(f, n: int) -> bytes | None:
+    buf = f.read(n)
+    return buf if buf is not None and len(buf) == n else None
+
+
+def serve(fd: int, node_id: int | None, chunk_size: int, bus_channel: str) -> int:
+    """Batches from stdin until an empty batch (finish) or end of input (the run died)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)   # the run's process decides when to stop
+    sink = Sink(os.fdopen(fd, "wb"), node_id, chunk_size, bus_channel)
+    inp = sys.stdin.buffer
+    while True:
+        head = _read_exact(inp, _LEN.size)
+        body = _read_exact(inp, _LEN.unpack(head)[0]) if head is not None else None
+        if body is None:
+            sink.abandon()
+            return 3
+        batch = pickle.loads(body)
+        if not batch:
+            sink.finish()
+            return 0
+        for item in batch:
+            sink.handle(item)
+
+
+def encode_batch(batch: list) -> bytes:
+    body = pickle.dumps(batch, protocol=pickle.HIGHEST_PROTOCOL)
+    return _LEN.pack(len(body)) + body
+
+
+if __name__ == "__main__":
+    fd, node, chunk, channel = sys.argv[1:5]
+    rc = serve(int(fd), None if node == "-" else int(node), int(chunk), channel)
+    os._exit(rc)   # the file is closed: skip the interpreter's teardown, the run is waiting on us
