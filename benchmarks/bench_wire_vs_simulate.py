@@ -57,12 +57,13 @@ def _bench(seed: int, scenario: str, sets: list[str]) -> float:
 
 
 def _job(job: tuple) -> tuple:
-    variant, seed, scenario = job
+    variant, seed, scenario, extra = job
+    key = (variant, seed, scenario)
     if variant == "reference":
-        return job, _simulate(seed, scenario, [])
+        return key, _simulate(seed, scenario, [])
     if variant == "noise_floor":
-        return job, _simulate(seed, scenario, ["tuner.initial_gains.kp=51"])
-    return job, _bench(seed, scenario, list(VARIANTS[variant]))
+        return key, _simulate(seed, scenario, ["tuner.initial_gains.kp=51"])
+    return key, _bench(seed, scenario, [*VARIANTS[variant], *extra])
 
 
 def main() -> int:
@@ -71,13 +72,16 @@ def main() -> int:
     ap.add_argument("--scenarios", default="noc,doc", help="comma-separated (default noc,doc)")
     ap.add_argument("--variants", default=",".join(VARIANTS), help=f"comma-separated of {', '.join(VARIANTS)}")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--set", dest="sets", action="append", default=[], metavar="PATH=VALUE",
+                    help="extra bench override for every bench variant, e.g. link.host_allowance_s=1.6e-3")
     args = ap.parse_args()
     variants = args.variants.split(",")
     unknown = [v for v in variants if v not in VARIANTS]
     if unknown:
         ap.error(f"unknown variant(s) {unknown}; choose from {list(VARIANTS)}")
     scenarios = args.scenarios.split(",")
-    jobs = [(v, s, sc) for v in ["reference", *variants] for sc in scenarios for s in range(1, args.seeds + 1)]
+    jobs = [(v, s, sc, tuple(args.sets)) for v in ["reference", *variants] for sc in scenarios
+            for s in range(1, args.seeds + 1)]
     ise = {}
     with Pool(args.workers) as pool:
         for i, (job, value) in enumerate(pool.imap_unordered(_job, jobs), 1):
@@ -85,7 +89,7 @@ def main() -> int:
             print(f"\r{i}/{len(jobs)} runs", end="", file=sys.stderr, flush=True)
     print(file=sys.stderr)
     seeds = range(1, args.seeds + 1)
-    out = {"seeds": args.seeds, "tuner": TUNER, "bench": BENCH, "scenarios": {}}
+    out = {"seeds": args.seeds, "tuner": TUNER, "bench": BENCH, "extra_sets": args.sets, "scenarios": {}}
     for sc in scenarios:
         ref = [ise[("reference", s, sc)] for s in seeds]
         row = {"reference_mean_ise": sum(ref) / len(ref), "variants": {}}

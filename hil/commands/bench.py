@@ -51,7 +51,12 @@ def run(args: argparse.Namespace) -> int:
     if args.record:
         from hil.record.writer import Recorder
 
-        recorder = Recorder(args.record, node_id=bench["node_id"], bus_channel=str(bench["bus"].get("channel", "")))
+        # where the spare CPU is: with the drive in another process the host idles while the drive
+        # simulates, so it writes the record itself; with the drive in this process (virtual bus),
+        # a writer process takes the work off the interpreter both share
+        in_process_drive = args.spawn_drive and bench["bus"]["interface"] == "virtual"
+        recorder = Recorder(args.record, node_id=bench["node_id"], bus_channel=str(bench["bus"].get("channel", "")),
+                            background=in_process_drive)
         recorder.config(bench)
     bus = open_bus(bench)
     try:
