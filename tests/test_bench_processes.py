@@ -274,3 +274,25 @@ def test_tune_refuses_a_stock_odrive(netns):
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in r.stderr
     assert lines[0].startswith("hil tune: ") and "sent no capture window" in lines[0] and "stock ODrive" in lines[0]
+
+
+def test_cross_process_record_audits_and_replays(netns, tmp_path):
+    """Recorded over the cross-process bus, where the host writes the record itself in the time
+    it waits for the drive: the audit passes and every decision replays."""
+    from hil.record.audit import audit
+    from hil.record.reader import read_log
+    from hil.record.replay import replay
+
+    path = tmp_path / "netns.mcap"
+    args = [str(BIN / "hil"), "bench", "--config", LOCKSTEP, "--spawn-drive", "--json", "--set", "run.scenario=doc",
+            "--record", str(path)]
+    r = _run(netns, *args)
+    assert r.returncode == 0, r.stderr
+    out = _json(r.stdout)
+    assert out["log"] == str(path) and out["frames"]["lost"] == 0
+    log = read_log(path)
+    assert not log.truncated
+    a = audit(log)
+    assert a["ok"], a["problems"]
+    assert a["frames"] == len(log.topic("/can/frames")) > 600 * 13
+    assert replay(log) == {"cycles": 600, "mismatches": 0, "first_mismatch": None}

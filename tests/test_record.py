@@ -20,6 +20,7 @@ from hil.record.audit import audit
 from hil.record.reader import read_log
 from hil.record.replay import replay
 from hil.record.schemas import CHANNELS, unpack_array
+from hil.record.writer import Recorder
 
 ROOT = Path(__file__).resolve().parents[1]
 BENCH = str(ROOT / "configs/bench/lockstep-virtual.yaml")
@@ -230,3 +231,61 @@ def test_windows_and_traces_are_exact_float64_in_the_record(tmp_path):
     assert rows.shape[1] == len(tr["columns"]) and np.isfinite(rows).all()
     with pytest.raises(ValueError, match="not a packed float64 array"):
         unpack_array([1.0, 2.0])
+
+
+def _feed(rec):
+    """The same items to any recorder: frames both ways, a cycle, a trace, config and summary."""
+    from hil.protocol import codec as P
+    from hil.simulate import _Window
+    from hil.tuner.catscg import Cycle
+
+    codec = P.Codec(0)
+    rec.config({"run": {"seed": 7}})
+    for k in range(100):
+        m = codec.encode("Set_Vel_Gains", {"Vel_Gain": 1.0 + k, "Vel_Integrator_Gain": 2.0}, timestamp=10.0 + k)
+        rec.frame("tx", m)                                   # decoded by the recorder (node 0)
+        rx = codec.encode("Heartbeat", {"Axis_Error": 0, "Axis_State": 8, "Motor_Error_Flag": 0,
+                                        "Encoder_Error_Flag": 0, "Controller_Error_Flag": 0,
+                                        "Trajectory_Done_Flag": 0}, timestamp=10.5 + k)
+        rec.frame("rx", rx, "Heartbeat", {"Axis_State": 8})   # decoded by the caller
+    c = Cycle(step=5, state_before={"rng": [1]}, theta_before=[0.5], gains_before=[1.0, 2.0], theta=[0.6],
+              id_cost=1.5, gains=[3.0, 4.0], pred_cost=2.5, pred_violations=0.0, evaluations=9, id_us=1.0, pred_us=2.0)
+    rec.cycle(_Window(np.arange(10.0).reshape(2, 5), np.array([0.25])), c, 3, dt=5e-6)
+    rec.trace(-1.0, ["t", "x"], np.array([[0.0, 1.0], [1.0, 2.0]]))
+    rec.summary({"ok": True})
+    rec.finish()
+
+
+@pytest.mark.parametrize("background", [True, False])
+def test_writer_process_and_in_process_writer_record_the_same(tmp_path, background):
+    ref = tmp_path / "ref.mcap"
+    _feed(Recorder(ref, node_id=0, background=not background))
+    path = tmp_path / "rec.mcap"
+    rec = Recorder(path, node_id=0, background=background)
+    _feed(rec)
+    assert rec.bytes_written == path.stat().st_size > 0
+    a, b = read_log(ref), read_log(path)
+    assert not b.truncated and set(b.messages) == {"/config", "/can/frames", "/can/signals", "/tuner/cycles",
+                                                    "/plant/trace", "/summary"}
+    for topic in a.messages:
+        assert a.topic(topic) == b.topic(topic), topic
+    assert len(b.topic("/can/frames")) == 200 and len(b.topic("/can/signals")) == 200
+    cyc = b.first("/tuner/cycles")
+    assert unpack_array(cyc["states"]).tolist() == np.arange(10.0).reshape(2, 5).tolist()
+    assert b.topic("/can/signals")[0]["signals"]["Vel_Gain"] == 1.0
+
+
+def test_a_dead_writer_process_costs_the_record_not_the_run(tmp_path, caplog):
+    path = tmp_path / "dead.mcap"
+    rec = Recorder(path)
+    rec.config({"run": {"seed": 1}})
+    rec.flush(force=True)
+    rec._proc.kill()
+    rec._proc.wait()
+    for k in range(3 * 64):   # enough batches for a write to meet the closed pipe
+        rec.frame("rx", can.Message(arbitration_id=0x1F, data=bytes(8), timestamp=float(k)))
+        rec.flush()
+    rec.summary({"ok": False})
+    rec.finish()
+    assert "writer process is gone" in caplog.text
+    assert rec.closed and read_log(path).truncated
