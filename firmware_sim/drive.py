@@ -57,7 +57,8 @@ class Drive:
         self.armed_seq: int | None = None
         self.next_seq = 0
         self.pending: tuple[int, float, float] | None = None   # (seq, kp, ki) awaiting its effect step
-        self.answered: set[int] = set()
+        self.answered: set[int] = set()      # answered windows among those awaited (at most one)
+        self.awaited: int | None = None        # the window whose answer the lockstep loop waits for
         self.window_seq = 0
         self.last_host_step = 0
         self.last_host_wall = time.monotonic()
@@ -188,12 +189,22 @@ class Drive:
             self.armed_seq = int(s["Gains_Seq"])
         elif mux == P.HOST_OPEN_LOOP:
             v = s["Open_Loop_Voltage"]
+            u_limit = self.runner.plant.u_limit   # inf for an unsaturated source
             if not P.finite(v):
                 self.reject(P.NOT_FINITE, f.raw, "open-loop voltage not finite")
+            elif abs(v) > u_limit:
+                self.reject(P.OUT_OF_BOUNDS, f.raw, f"open-loop voltage {v!r} V beyond the drive's +-{u_limit} V")
             else:
                 self.runner.open_loop_v = float(v)
         elif mux == P.HOST_CYCLE_DONE:
-            self.answered.add(int(s["Done_Window_Seq"]))
+            seq = int(s["Done_Window_Seq"])
+            if not self.lockstep:
+                return   # real time waits for nobody
+            if seq != self.awaited:
+                # an answer to a window not sent yet (or long gone) would let a later window pass unanswered
+                self.reject(P.BAD_VALUE, f.raw, f"Cycle_Done for window {seq}, awaiting {self.awaited}")
+                return
+            self.answered.add(seq)
 
     def _on_set_axis_state(self, f: P.Frame) -> None:
         req = int(f.signals["Axis_Requested_State"])
@@ -209,6 +220,10 @@ class Drive:
         v = f.signals["Input_Vel"]
         if not P.finite(v):
             self.reject(P.NOT_FINITE, f.raw, "speed reference not finite")
+            return
+        lo, hi = P.signal_range("Bench_Drive", "Speed")   # a speed the drive could not report back
+        if not lo <= v * TWO_PI <= hi:
+            self.reject(P.OUT_OF_BOUNDS, f.raw, f"speed reference {v!r} rev/s outside [{lo}, {hi}] rad/s")
             return
         self.runner.set_reference_from_now(float(v) * TWO_PI)
 
@@ -360,6 +375,7 @@ class Drive:
                 continue
             self._metrics_due()
             seq = self.send_window()
+            self.awaited = seq   # its answer may come while we simulate on to the modelled arrival
             self._advance_with_heartbeats(k_l + self.latency_steps)
             if not self.fallback:
                 self._await_answer(seq)
@@ -371,14 +387,17 @@ class Drive:
 
     def _await_answer(self, seq: int) -> None:
         t_end = time.monotonic() + self.link["answer_timeout_s"]
-        while seq not in self.answered:
-            left = t_end - time.monotonic()
-            if left <= 0:
-                self.counters["deadline_misses"] += 1
-                self.enter_fallback(f"no answer to window {seq} within {self.link['answer_timeout_s']} s")
-                return
-            self.poll(min(left, 0.05))
-        self.answered.discard(seq)
+        try:
+            while seq not in self.answered:
+                left = t_end - time.monotonic()
+                if left <= 0:
+                    self.counters["deadline_misses"] += 1
+                    self.enter_fallback(f"no answer to window {seq} within {self.link['answer_timeout_s']} s")
+                    return
+                self.poll(min(left, 0.05))
+        finally:
+            self.answered.clear()
+            self.awaited = None
 
     def _run_realtime(self) -> None:
         r = self.runner

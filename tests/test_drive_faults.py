@@ -41,6 +41,8 @@ LENGTH = {"Estop": 0, "Clear_Errors": 0, "Set_Axis_State": 8, "Set_Input_Vel": 8
 HOST_SENT = set(LENGTH)
 REQUESTS = {"Get_Iq", "Get_Encoder_Estimates"}   # remote requests the drive answers
 KP, KI = (0.0, 200.0), (0.0, 200.0)              # the drive's default limits (DRIVE_LIMITS)
+U_LIMIT = 250.0                                   # configs/motors/bldc.yaml u_limit_V: open-loop voltage bound
+SPEED = (-204.8, 204.75)                          # Bench_Drive Speed range (rad/s): reference bound
 VALID_GAINS = "valid gains"
 
 
@@ -72,14 +74,21 @@ def expected(m: can.Message):
         mux = data[0]
         if mux > 3:
             return (P.BAD_VALUE, rid)                 # no such multiplexed message
-        if mux == 2 and not math.isfinite(struct.unpack_from("<f", data, 1)[0]):
-            return (P.NOT_FINITE, rid)
-        return None
+        if mux == 2:
+            v = struct.unpack_from("<f", data, 1)[0]
+            if not math.isfinite(v):
+                return (P.NOT_FINITE, rid)
+            if abs(v) > U_LIMIT:
+                return (P.OUT_OF_BOUNDS, rid)
+        return None                                   # (Cycle_Done: the real-time rig waits for nobody)
     if name == "Set_Axis_State":
         # idle and closed loop are accepted; open loop needs the dc plant (this drive is bldc)
         return None if struct.unpack_from("<I", data)[0] in (P.IDLE, P.CLOSED_LOOP) else (P.BAD_VALUE, rid)
     if name == "Set_Input_Vel":
-        return None if math.isfinite(struct.unpack_from("<f", data)[0]) else (P.NOT_FINITE, rid)
+        v = struct.unpack_from("<f", data)[0]
+        if not math.isfinite(v):
+            return (P.NOT_FINITE, rid)
+        return None if SPEED[0] <= v * 2 * math.pi <= SPEED[1] else (P.OUT_OF_BOUNDS, rid)
     return None                                       # Estop, Clear_Errors
 
 
@@ -304,5 +313,43 @@ def test_remote_requests_are_answered_and_remote_commands_rejected():
         assert [(e.signals["Error_Code"], e.signals["Rejected_Id"]) for e in errors] == [(P.BAD_VALUE, 0x1B),
                                                                                      (P.BAD_VALUE, 0x07)]
         assert r.drive.counters["rejected"] == 2 and r.drive.state == P.IDLE
+    finally:
+        r.close()
+
+
+def test_out_of_range_references_and_voltages_are_rejected_in_range_ones_taken():
+    r = Rig()
+    try:
+        ref_before = r.drive.runner.plant.ref_v.copy()
+        bad = [_msg(0x0D, struct.pack("<ff", 40.0, 0.0)),                       # 40 rev/s = 251 rad/s
+               _msg(0x1E, bytes([2]) + struct.pack("<f", 300.0) + b"\0" * 3)]    # open loop 300 V > 250 V
+        r.fire(bad, via_bus=True)
+        errors = _errors(r.replies())
+        assert [(e.signals["Error_Code"], e.signals["Rejected_Id"]) for e in errors] == [(P.OUT_OF_BOUNDS, 0x0D),
+                                                                                     (P.OUT_OF_BOUNDS, 0x1E)]
+        assert np.array_equal(r.drive.runner.plant.ref_v, ref_before) and math.isnan(r.drive.runner.open_loop_v)
+        r.fire([_msg(0x0D, struct.pack("<ff", 20.0, 0.0)),                       # 20 rev/s = 125.7 rad/s
+                _msg(0x1E, bytes([2]) + struct.pack("<f", 240.0) + b"\0" * 3)], via_bus=True)
+        assert _errors(r.replies()) == []
+        assert r.drive.runner.plant.ref_v[0] == pytest.approx(20.0 * 2 * math.pi)      # from now (t = 0)
+        assert r.drive.runner.open_loop_v == 240.0
+    finally:
+        r.close()
+
+
+def test_lockstep_takes_only_the_answer_to_the_window_it_awaits():
+    """A Cycle_Done for a window not sent yet must not let that window pass unanswered later."""
+    r = Rig("lockstep")
+    try:
+        done = lambda seq: _msg(0x1E, bytes([3]) + struct.pack("<H", seq) + b"\0" * 5)   # noqa: E731
+        r.fire([done(5)], via_bus=True)                               # nothing awaited: a spoof
+        (err,) = _errors(r.replies())
+        assert (err.signals["Error_Code"], err.signals["Rejected_Id"]) == (P.BAD_VALUE, 0x1E)
+        assert r.drive.answered == set()
+        r.drive.awaited = 5
+        r.fire([done(4), done(5)], via_bus=True)                      # a stale answer, then the right one
+        assert len(_errors(r.replies())) == 1 and r.drive.answered == {5}
+        r.drive._await_answer(5)                                     # returns at once, and forgets it
+        assert r.drive.answered == set() and r.drive.awaited is None and not r.drive.fallback
     finally:
         r.close()
