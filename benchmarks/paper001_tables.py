@@ -218,6 +218,42 @@ def table_27(runs, settings, motor):
         true_params(motor), ctx)), "measured": rows, "paper": paper}
 
 
+# Table 20 (T_L = 0; Ra, La, Bm, J, K free): (weights ka, kb) -> rows (loops, params, total error)
+PAPER_T20 = {
+    "ka=1,kb=1": [(521, [0.5904, 0.0295, 0.0982, 0.6388, 1.8516], 9.9568),
+                  (5229, [0.5942, 0.0312, 0.1001, 0.6503, 1.8505], 7.3798)],
+    "ka=1,kb=0.5": [(521, [0.6029, 0.0295, 0.1005, 0.6521, 1.8504], 7.9601),
+                    (5229, [0.5942, 0.0312, 0.1001, 0.6503, 1.8505], 7.3798)],
+    "ka=1,kb=2": [(582, [0.5904, 0.0295, 0.0982, 0.6399, 1.8516], 12.6972),
+                  (7143, [0.5926, 0.0321, 0.1001, 0.6503, 1.8505], 8.9209)],
+}
+T20_BUDGETS = {"low": {"K1": 200, "K2": 200, "K3": 300}, "high": None}   # R-COA carrier-wave loops
+
+
+def table_20(runs, settings):
+    """Joint estimation without load torque, for the three weightings of eq. 23, at a small and
+    at the default R-COA budget (means over seeds 1..runs)."""
+    motor = load_motor("dc-no-load")
+    p_true = true_params(motor)
+    out = {}
+    for label, (ka, kb) in (("ka=1,kb=1", (1.0, 1.0)), ("ka=1,kb=0.5", (1.0, 0.5)), ("ka=1,kb=2", (1.0, 2.0))):
+        s = {**settings, "weights": {"ka": ka, "kb": kb}}
+        rows = {}
+        for budget, over in T20_BUDGETS.items():
+            res = [identify("rcoa", "joint", seed, s, motor, overrides=over) for seed in range(1, runs + 1)]
+            rows[budget] = {
+                "loops_mean": float(np.mean([r["loops"] for r in res])),
+                "params_mean": {k: float(np.mean([r["params"][k] for r in res])) for k in CASES["joint"]},
+                "total_error_mean": float(np.mean([r["total_error"] for r in res])),
+                "param_error_mean": float(np.mean([r["param_error"] for r in res])),
+                "param_error_std": float(np.std([r["param_error"] for r in res], ddof=1)) if runs > 1 else 0.0,
+            }
+        paper = [{"loops": n, "params": dict(zip(CASES["joint"], p, strict=True)), "total_error_printed": e,
+                  "param_error_eq24": param_error([*p, 0.0], p_true)} for n, p, e in PAPER_T20[label]]
+        out[label] = {"measured": rows, "paper": paper}
+    return out
+
+
 def timing(settings, motor):
     t0 = time.perf_counter()
     identify("rcoa", "full", 1, settings, motor)
@@ -266,6 +302,7 @@ def main(argv=None) -> int:
     out["table_11"] = table_11(runs)
     out["table_15"] = table_15(runs)
     out["tables_13_14"] = tables_13_14(runs)
+    out["table_20"] = table_20(runs, settings)
     out["table_27"] = table_27(runs, settings, motor)
     out["eq24_check"] = eq24_check(motor)
     out["wall_s_total"] = time.perf_counter() - t0

@@ -23,7 +23,9 @@ from hil.models.dc import PARAM_NAMES, step_response
 from hil.optim.chaos import MAPS
 from hil.optim.dc_cost import HEADER, add_gaussian, criterion_of_params, sampled_response
 
-CASES = {"electrical": ("Ra", "La"), "mechanical": ("Bm", "J"), "full": PARAM_NAMES}
+# free parameters per case; the others are held at the motor's true values
+CASES = {"electrical": ("Ra", "La"), "mechanical": ("Bm", "J"), "joint": ("Ra", "La", "Bm", "J", "K"),
+         "full": PARAM_NAMES}
 MIN_SAMPLES = 10
 # eq. 24: |Ra - Ras| + |Bm - Bms| + 10 |J - Js| + 100 |La - Las| + 1/10 |TL - TLs| (no K term)
 PARAM_ERROR_WEIGHTS = {"Ra": 1.0, "La": 100.0, "Bm": 1.0, "J": 10.0, "K": 0.0, "TL": 0.1}

@@ -190,3 +190,18 @@ def test_cli_optimize(capsys):
         assert main(["optimize", *argv]) == 2
         err = capsys.readouterr().err
         assert msg in err and err.count("\n") == 1
+
+
+def test_joint_case_without_load_torque_table_20():
+    """Table 20: T_L = 0 in the plant and held there; Ra, La, Bm, J, K fitted jointly."""
+    motor = load_motor("dc-no-load")
+    assert motor["TL"] == 0.0 and motor["Ra"] == MOTOR["Ra"]           # extends dc, only T_L differs
+    r = identify("rcoa", "joint", 1, {**SETTINGS, "weights": {"ka": 1.0, "kb": 0.5}}, motor)
+    assert r["free"] == ["Ra", "La", "Bm", "J", "K"] and r["params"]["TL"] == 0.0
+    assert abs(r["params"]["K"] - 1.85) < 0.01 and abs(r["params"]["Bm"] - 0.1) < 0.005
+    assert r["param_error"] < 1.5
+    _t, ia, w = make_record(motor, SETTINGS)
+    ctx = ctx_for(SETTINGS, ia, w, kb=0.5)
+    fitted = np.array([r["params"][k] for k in ("Ra", "La", "Bm", "J", "K", "TL")])
+    assert criterion_of_params(fitted, ctx) == pytest.approx(r["total_error"], rel=1e-9)
+    assert r["total_error"] < 0.1 * criterion_of_params(np.array([0.5, 0.04, 0.2, 0.4, 1.7, 0.0]), ctx)

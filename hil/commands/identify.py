@@ -9,6 +9,7 @@ Examples:
   hil identify --motor dc --optimizer rcoa --seed 1 --json
   hil identify --case electrical --optimizer coa           # Table 18: Ra, La only
   hil identify --case mechanical                           # Table 19: Bm, J only
+  hil identify --motor dc-no-load --case joint --kb 0.5    # Table 20: TL = 0, the other five
   hil identify --noise-std 2 --kb 0.3                      # Table 21: noisy speed, lower weight
   hil identify --range-scale 4                             # Table 24: quadrupled search box
   hil identify --optimizer ga --runs 10 --json             # seeds SEED..SEED+9, means
@@ -29,8 +30,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", metavar="FILE", help="identification settings (default configs/identify/dc-step.yaml)")
     p.add_argument("--motor", metavar="NAME", help="DC motor config name or path (default: the settings' motor)")
     p.add_argument("--optimizer", default="rcoa", metavar="NAME", help="rcoa, coa, grcoa, ga or sa (default rcoa)")
-    p.add_argument("--case", default="full", choices=("full", "electrical", "mechanical"),
-                   help="parameters to fit: all six, Ra and La (Table 18), or Bm and J (Table 19)")
+    p.add_argument("--case", default="full", choices=("full", "electrical", "mechanical", "joint"),
+                   help="parameters to fit: all six, Ra and La (Table 18), Bm and J (Table 19), or all but "
+                        "TL (Table 20, with --motor dc-no-load)")
     p.add_argument("--seed", type=int, default=1, help="seed of the optimiser and of the noise (default 1)")
     p.add_argument("--runs", type=int, default=1, metavar="N", help="run seeds SEED..SEED+N-1 and average")
     p.add_argument("--record", metavar="CSV", help="identify from this record instead of the simulated plant")
