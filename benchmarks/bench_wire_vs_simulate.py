@@ -22,10 +22,13 @@ from multiprocessing import Pool
 BENCH = "configs/bench/lockstep-virtual.yaml"
 TUNER = "catscg-period-horizon"
 VARIANTS = {   # name -> bench --set overrides (None: hil simulate with these run overrides)
-    "wire_latency": ["link.quantization=wire", "link.model_latency=true"],
+    "wire_latency": ["link.quantization=wire", "link.model_latency=true", "link.latency_compensation=none"],
     "wire_only": ["link.quantization=wire", "link.model_latency=false"],
-    "latency_only": ["link.quantization=exact", "link.model_latency=true"],
-    "wire_latency_compensated": ["link.quantization=wire", "link.model_latency=true", "link.compensate_latency=true"],
+    "latency_only": ["link.quantization=exact", "link.model_latency=true", "link.latency_compensation=none"],
+    "wire_latency_compensated": ["link.quantization=wire", "link.model_latency=true",
+                                 "link.latency_compensation=always"],
+    "wire_latency_compensated_at_steps": ["link.quantization=wire", "link.model_latency=true",
+                                          "link.latency_compensation=reference_changes"],
     "noise_floor": None,
 }
 

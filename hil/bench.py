@@ -41,15 +41,16 @@ def reference_profile(scenario: dict):
     return at
 
 
-def tuner_lead_s(bench: dict) -> float:
-    """Lead (s) the host's tuner predicts over before its gains act: the modelled answer latency
-    when link.compensate_latency (and model_latency) are on, else 0 (the paper's loop)."""
+def tuner_lead(bench: dict) -> tuple[float, str]:
+    """(lead_s, lead_when) of the host's tuner (see Catscg): the modelled answer latency, when
+    link.latency_compensation is not "none" and model_latency is on; else (0, "always"), the paper's loop."""
     link = bench["link"]
-    if not (link.get("compensate_latency") and link["model_latency"]):   # .get: logs from before the option
-        return 0.0
+    mode = link.get("latency_compensation", "none")   # .get: logs from before the option
+    if mode == "none" or not link["model_latency"]:
+        return 0.0, "always"
     tuner = bench["run"]["tuner"]
     n_w = round(tuner["window_s"] / tuner["dt_s"])
-    return answer_latency_steps(link, n_w + 1, tuner["dt_s"]) * tuner["dt_s"]
+    return answer_latency_steps(link, n_w + 1, tuner["dt_s"]) * tuner["dt_s"], mode
 
 
 @dataclass
@@ -77,8 +78,9 @@ class Host:
         self.link_cfg = bench["link"]
         self.dt = self.tcfg["dt_s"]
         self.period_steps = round(self.tcfg["period_s"] / self.dt)
+        lead_s, lead_when = tuner_lead(bench)
         self.tuner = None if self.tcfg["strategy"] == "fixed" else Catscg(run["motor"], self.tcfg, run["seed"],
-                                                                             lead_s=tuner_lead_s(bench))
+                                                                             lead_s=lead_s, lead_when=lead_when)
         self.ref = reference_profile(run["scenario"])
         self.link = DriveLink(bus, bench["node_id"], self.link_cfg["bitrate"], self.link_cfg["data_bitrate"])
         self.asm = P.WindowAssembler()

@@ -46,23 +46,24 @@ def cycle_stats(us: list[float]) -> dict:
 
 
 def run_closed_loop(cfg: dict, *, strategy: str | None = None, gains: tuple[float, float] | None = None,
-                    decimate: int = 0, latency_steps: int = 0, compensate: bool = False,
+                    decimate: int = 0, latency_steps: int = 0, compensate: str = "none",
                     recorder=None) -> RunResult:
     """Run the scenario of `cfg` (a validated run config) in process.
 
     strategy overrides tuner.strategy; gains sets the initial (for 'fixed', the only) gains;
     decimate > 0 keeps every decimate-th trace row for plots; latency_steps delays each new set
-    of gains after its tuning instant (compensate: the tuner predicts over that lead, see
-    Catscg's lead_s); recorder (hil.record.writer.Recorder) records every cycle and the plant's
-    truth at full rate over the 50 ms after t = 0, 1 and 2 s.
+    of gains after its tuning instant (compensate "always" or "reference_changes": the tuner
+    predicts over that lead, see Catscg's lead_s); recorder (hil.record.writer.Recorder)
+    records every cycle and the plant's truth at full rate over the 50 ms after t = 0, 1 and 2 s.
     """
     motor, scen, tcfg = cfg["motor"], cfg["scenario"], dict(cfg["tuner"])
     if strategy is not None:
         tcfg["strategy"] = strategy
     if gains is not None:
         tcfg["initial_gains"] = {"kp": float(gains[0]), "ki": float(gains[1])}
-    lead_s = latency_steps * tcfg["dt_s"] if compensate else 0.0
-    tuner = None if tcfg["strategy"] == "fixed" else Catscg(motor, tcfg, cfg["seed"], lead_s=lead_s)
+    lead_s = latency_steps * tcfg["dt_s"] if compensate != "none" else 0.0
+    when = compensate if compensate != "none" else "always"
+    tuner = None if tcfg["strategy"] == "fixed" else Catscg(motor, tcfg, cfg["seed"], lead_s=lead_s, lead_when=when)
     spans, fine = (), 1
     if recorder is not None and not decimate:
         decimate = round(TRACE_OVERVIEW_S / tcfg["dt_s"])

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hil.bench import tuner_lead_s
+from hil.bench import tuner_lead
 from hil.config import build_run, load_bench
 from hil.models import bldc
 from hil.protocol.budget import answer_latency_steps
@@ -57,18 +57,23 @@ def test_tuner_takes_lead_plus_horizon_reference_and_its_gains_depend_on_the_lea
 
 
 def test_host_lead_is_the_drives_modelled_latency():
-    on = load_bench(CONFIG, ["link.compensate_latency=true"])
+    on = load_bench(CONFIG, ["link.latency_compensation=reference_changes"])
     n_w = round(on["run"]["tuner"]["window_s"] / on["run"]["tuner"]["dt_s"])
     steps = answer_latency_steps(on["link"], n_w + 1, on["run"]["tuner"]["dt_s"])
     assert steps > 100
-    assert tuner_lead_s(on) == steps * on["run"]["tuner"]["dt_s"]
-    assert tuner_lead_s(load_bench(CONFIG)) == 0.0                                   # off by default
-    assert tuner_lead_s(load_bench(CONFIG, ["link.compensate_latency=true", "link.model_latency=false"])) == 0.0
+    assert tuner_lead(on) == (steps * on["run"]["tuner"]["dt_s"], "reference_changes")
+    off = load_bench(CONFIG, ["link.latency_compensation=none"])
+    assert tuner_lead(off) == (0.0, "always")
+    assert tuner_lead(load_bench(CONFIG, ["link.latency_compensation=always", "link.model_latency=false"]))[0] == 0.0
 
 
 def test_in_process_latency_with_and_without_compensation_runs_600_cycles():
     cfg = build_run(None, tuner="catscg-period-horizon", seed=2)
     late = run_closed_loop(cfg, latency_steps=500)
-    comp = run_closed_loop(cfg, latency_steps=500, compensate=True)
-    assert len(late.cycles) == len(comp.cycles) == 600
-    assert late.ise != comp.ise
+    comp = run_closed_loop(cfg, latency_steps=500, compensate="always")
+    gated = run_closed_loop(cfg, latency_steps=500, compensate="reference_changes")
+    assert len(late.cycles) == len(comp.cycles) == len(gated.cycles) == 600
+    assert len({late.ise, comp.ise, gated.ise}) == 3
+    # gated: the steady-state cycles decide as the uncompensated tuner does, those near a step differ
+    same = [a.gains == b.gains for a, b in zip(late.cycles, gated.cycles, strict=True)]
+    assert same[100] and not all(same)

@@ -194,25 +194,27 @@ def test_realtime_record_replays_all_decisions(tmp_path):
 
 
 def test_compensated_run_replays_with_its_lead_and_not_without(tmp_path):
-    """With link.compensate_latency the host's tuner predicts over the answer latency; replay
+    """With link.latency_compensation the host's tuner predicts over the answer latency; replay
     rebuilds that lead from the recorded config. The same log with the option flipped off in its
-    /config must fail to replay: the lead is part of every decision."""
+    /config must fail to replay from the first decision whose lead reaches a reference step."""
     path = tmp_path / "comp.mcap"
-    assert main(["bench", "--config", BENCH, "--spawn-drive", "--set", "link.compensate_latency=true",
+    assert main(["bench", "--config", BENCH, "--spawn-drive", "--set", "run.tuner=catscg-period-horizon", "--set",
+                 "link.latency_compensation=reference_changes",
                  "--record", str(path), "--json"]) == 0
     log = read_log(path)
-    assert log.first("/config")["link"]["compensate_latency"] is True
+    assert log.first("/config")["link"]["latency_compensation"] == "reference_changes"
     assert replay(log) == {"cycles": 600, "mismatches": 0, "first_mismatch": None}
     flipped = tmp_path / "flipped.mcap"
 
     def edit(topic, obj):
         if topic == "/config":
-            obj = dict(obj, link=dict(obj["link"], compensate_latency=False))
+            obj = dict(obj, link=dict(obj["link"], latency_compensation="none"))
         return obj
 
     _rewrite(path, flipped, edit)
     r = replay(read_log(flipped))
-    assert r["mismatches"] > 0 and r["first_mismatch"]["index"] < 5
+    # the first cycle whose lead and horizon (2.65 + 5 ms) reach the reference step at 1 s: t = 0.99505 s
+    assert r["mismatches"] > 0 and r["first_mismatch"]["index"] == 199
 
 
 def test_windows_and_traces_are_exact_float64_in_the_record(tmp_path):

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hil.bench import reference_profile, tuner_lead_s
+from hil.bench import reference_profile, tuner_lead
 from hil.record.reader import Log
 from hil.record.schemas import unpack_array
 from hil.tuner.catscg import Catscg
@@ -30,11 +30,11 @@ def _config_of(log: Log) -> dict:
 def replay(log: Log) -> dict:
     cfg = _config_of(log)
     run = cfg.get("run", cfg)
-    lead_s = tuner_lead_s(cfg) if "link" in cfg else 0.0   # a bench log: the host's lead, as it ran
+    lead_s, lead_when = tuner_lead(cfg) if "link" in cfg else (0.0, "always")   # a bench log: as the host ran
     cycles = log.topic("/tuner/cycles")
     if not cycles:
         return {"cycles": 0, "mismatches": 0, "first_mismatch": None}
-    tuner = Catscg(run["motor"], run["tuner"], run["seed"], lead_s=lead_s)
+    tuner = Catscg(run["motor"], run["tuner"], run["seed"], lead_s=lead_s, lead_when=lead_when)
     ref = reference_profile(run["scenario"])
     dt = run["tuner"]["dt_s"]
     mismatches = []

@@ -18,6 +18,7 @@ from hil.tuner.dc_costs import dc_prediction_lead
 
 # strategy -> (identification optimiser, prediction optimiser)
 STRATEGY_OPTIMIZERS = {"catscg": "code", "ode": "ode", "oga": "oga", "opso": "opso"}
+LEAD_WHEN = ("always", "reference_changes")
 TUNER_STREAM = 1
 
 
@@ -65,10 +66,16 @@ def theta_bounds(motor: dict, ident: dict) -> tuple[np.ndarray, np.ndarray, np.n
 class Catscg:
     """The host tuner of one drive (BLDC or DC model): window in, gains out."""
 
-    def __init__(self, motor: dict, tuner: dict, seed: int, lead_s: float = 0.0):
+    def __init__(self, motor: dict, tuner: dict, seed: int, lead_s: float = 0.0, lead_when: str = "always"):
         """lead_s: time (s) from a tuning instant to the arrival of its gains at the drive; the
         prediction then starts from the model's state at that arrival, under the gains in force
-        (0: the paper's loop, gains act at the tuning instant)."""
+        (0: the paper's loop, gains act at the tuning instant). lead_when: "always", or
+        "reference_changes": only when the reference changes within the lead or the horizon (in
+        steady state the drive hardly moves during the lead, and the model's error in predicting
+        it would only add noise)."""
+        if lead_when not in LEAD_WHEN:
+            raise ValueError(f"lead_when must be one of {LEAD_WHEN}, got {lead_when!r}")
+        self.lead_when = lead_when
         if tuner["strategy"] == "fixed":
             raise ValueError("strategy 'fixed' has no tuner")
         self.dt = tuner["dt_s"]
@@ -137,7 +144,7 @@ class Catscg:
         nt = self.n_theta
         p[PRED_HEADER:PRED_HEADER + nt] = ident.x
         x0 = states[-1]
-        if self.n_lead:
+        if self.n_lead and (self.lead_when == "always" or ref.max() != ref.min()):
             h = p[:PRED_HEADER]
             x0 = self._lead(ident.x, np.ascontiguousarray(x0), self.gains, np.ascontiguousarray(ref[:self.n_lead]),
                             h[0], h[1], h[3], h[4], h[5])
