@@ -149,7 +149,7 @@ class Catscg:
             x0 = self._lead(ident.x, np.ascontiguousarray(x0), self.gains, np.ascontiguousarray(ref[:self.n_lead]),
                             h[0], h[1], h[3], h[4], h[5])
         p[PRED_HEADER + nt:PRED_HEADER + nt + ns] = x0
-        p[PRED_HEADER + nt + ns:] = ref[self.n_lead:]
+        p[PRED_HEADER + nt + ns:] = ref[self.n_lead:]   # (lead skipped: the reference is constant anyway)
         pred = minimize(self.predictor, self.pred_kind, p, self.k_lo, self.k_hi,
                         self.hyper_pred, self.state, elite=self.gains)
         t2 = time.perf_counter_ns()
