@@ -5,17 +5,20 @@ latency, configs/bench/lockstep-virtual.yaml) and its parts, against the in-proc
 same seeds. A `noise floor` variant re-runs `hil simulate` with the initial kp 2 % off (it acts
 for the first 50 us only): how far single seeds move when nothing but the optimisers' path changes.
 
-  python benchmarks/bench_wire_vs_simulate.py                   # seeds 1..30, NOC and DOC, ~5 min
-  python benchmarks/bench_wire_vs_simulate.py --seeds 5 --variants wire_latency
+  python benchmarks/bench_wire_vs_simulate.py                   # seeds 1..30, NOC and DOC, ~6 min
+  python benchmarks/bench_wire_vs_simulate.py --seeds 100 --variants wire_latency_compensated_at_steps \
+      --bench configs/bench/lockstep-virtual-horizon.yaml      # the tuner's realistic latency, ~4 min
 
 Prints one JSON object: per scenario the reference mean ISE and, per variant, the mean ISE, the
-difference of the means (%) and the largest single-seed differences (%).
+difference of the means (%), the single-seed differences (%): smallest, largest, mean and its
+standard error.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import statistics
 import sys
 from multiprocessing import Pool
 
@@ -33,23 +36,23 @@ VARIANTS = {   # name -> bench --set overrides (None: hil simulate with these ru
 }
 
 
-def _simulate(seed: int, scenario: str, sets: list[str]) -> float:
+def _simulate(seed: int, scenario: str, tuner: str, sets: list[str]) -> float:
     from hil.config import build_run
     from hil.simulate import run_closed_loop
 
-    return run_closed_loop(build_run(None, scenario=scenario, tuner=TUNER, seed=seed, sets=sets)).ise
+    return run_closed_loop(build_run(None, scenario=scenario, tuner=tuner, seed=seed, sets=sets)).ise
 
 
-def _bench(seed: int, scenario: str, sets: list[str]) -> float:
+def _bench(seed: int, scenario: str, tuner: str, sets: list[str], config: str = BENCH) -> float:
     from hil.bench import Host, open_bus, spawn_drive
     from hil.config import load_bench
 
-    sets = sets + [f"run.seed={seed}", f"run.scenario={scenario}", f"run.tuner={TUNER}"]
-    bench = load_bench(BENCH, sets)
+    sets = sets + [f"run.seed={seed}", f"run.scenario={scenario}", f"run.tuner={tuner}"]
+    bench = load_bench(config, sets)
     bus = open_bus(bench)
     try:
         host = Host(bench, bus)
-        drive, _ = spawn_drive(bench, BENCH, sets, None)
+        drive, _ = spawn_drive(bench, config, sets, None)
         host.attach()
         host.start()
         host.run()
@@ -60,13 +63,13 @@ def _bench(seed: int, scenario: str, sets: list[str]) -> float:
 
 
 def _job(job: tuple) -> tuple:
-    variant, seed, scenario, extra = job
+    variant, seed, scenario, tuner, config, extra = job
     key = (variant, seed, scenario)
     if variant == "reference":
-        return key, _simulate(seed, scenario, [])
+        return key, _simulate(seed, scenario, tuner, [])
     if variant == "noise_floor":
-        return key, _simulate(seed, scenario, ["tuner.initial_gains.kp=51"])
-    return key, _bench(seed, scenario, [*VARIANTS[variant], *extra])
+        return key, _simulate(seed, scenario, tuner, ["tuner.initial_gains.kp=51"])
+    return key, _bench(seed, scenario, tuner, [*VARIANTS[variant], *extra], config)
 
 
 def main() -> int:
@@ -75,6 +78,9 @@ def main() -> int:
     ap.add_argument("--scenarios", default="noc,doc", help="comma-separated (default noc,doc)")
     ap.add_argument("--variants", default=",".join(VARIANTS), help=f"comma-separated of {', '.join(VARIANTS)}")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--tuner", default=TUNER, help=f"tuner config name (default {TUNER})")
+    ap.add_argument("--bench", default=BENCH, help=f"bench config (default {BENCH}; "
+                    "configs/bench/lockstep-virtual-horizon.yaml: this tuner's realistic host allowance)")
     ap.add_argument("--set", dest="sets", action="append", default=[], metavar="PATH=VALUE",
                     help="extra bench override for every bench variant, e.g. link.host_allowance_s=1.6e-3")
     args = ap.parse_args()
@@ -83,7 +89,7 @@ def main() -> int:
     if unknown:
         ap.error(f"unknown variant(s) {unknown}; choose from {list(VARIANTS)}")
     scenarios = args.scenarios.split(",")
-    jobs = [(v, s, sc, tuple(args.sets)) for v in ["reference", *variants] for sc in scenarios
+    jobs = [(v, s, sc, args.tuner, args.bench, tuple(args.sets)) for v in ["reference", *variants] for sc in scenarios
             for s in range(1, args.seeds + 1)]
     ise = {}
     with Pool(args.workers) as pool:
@@ -92,7 +98,7 @@ def main() -> int:
             print(f"\r{i}/{len(jobs)} runs", end="", file=sys.stderr, flush=True)
     print(file=sys.stderr)
     seeds = range(1, args.seeds + 1)
-    out = {"seeds": args.seeds, "tuner": TUNER, "bench": BENCH, "extra_sets": args.sets, "scenarios": {}}
+    out = {"seeds": args.seeds, "tuner": args.tuner, "bench": args.bench, "extra_sets": args.sets, "scenarios": {}}
     for sc in scenarios:
         ref = [ise[("reference", s, sc)] for s in seeds]
         row = {"reference_mean_ise": sum(ref) / len(ref), "variants": {}}
@@ -103,6 +109,8 @@ def main() -> int:
                 "mean_ise": sum(val) / len(val),
                 "mean_diff_pct": 100.0 * (sum(val) / sum(ref) - 1.0),
                 "seed_diff_pct_min": min(diff), "seed_diff_pct_max": max(diff),
+                "seed_diff_pct_mean": statistics.fmean(diff),
+                "seed_diff_pct_sem": statistics.stdev(diff) / len(diff) ** 0.5 if len(diff) > 1 else None,
                 "seeds_within_1pct": sum(abs(d) < 1.0 for d in diff),
             }
         out["scenarios"][sc] = row

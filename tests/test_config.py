@@ -187,3 +187,15 @@ def test_inline_scenario_without_optional_sections_loads(tmp_path):
     assert s["load"] == {"torque_Nm": 0.0, "start_s": 0.0, "end_s": 0.0}
     assert s["noise"] == {"theta_rad": 0.0, "speed_rad_s": 0.0, "current_A": 0.0}
     assert s["drift"] == {}
+
+
+BENCH_FILES = sorted((CONFIG_DIR / "bench").glob("*.yaml"))
+
+
+@pytest.mark.parametrize("path", BENCH_FILES, ids=[p.stem for p in BENCH_FILES])
+def test_shipped_bench_configs_load(path):
+    from hil.config import load_bench
+
+    bench = load_bench(path)
+    assert bench["link"]["latency_compensation"] in ("none", "always", "reference_changes")
+    assert bench["run"]["tuner"]["period_s"] == 5e-3 and bench["time_mode"] in ("lockstep", "realtime")
