@@ -19,18 +19,12 @@ import pytest
 from scipy import stats as st
 
 from hil.campaign import stats as S
+from hil.campaign.tables import PAPER
 
 NAMES = ["catscg", "ode", "oga", "opso"]
 
-# paper 000, Table 5: (first, second): (R+, R-, printed p)
-TABLE5 = {
-    "noc": {("catscg", "ode"): (390, 75, 0.0007), ("catscg", "oga"): (359, 106, 0.0081),
-            ("catscg", "opso"): (451, 14, 2.0489e-7), ("ode", "oga"): (222, 243, 0.8393),
-            ("ode", "opso"): (377, 88, 0.0021), ("oga", "opso"): (375, 90, 0.0025)},
-    "doc": {("catscg", "ode"): (330, 135, 0.0449), ("catscg", "oga"): (342, 123, 0.0234),
-            ("catscg", "opso"): (434, 31, 4.4219e-6), ("ode", "oga"): (239, 226, 0.9032),
-            ("ode", "opso"): (400, 65, 0.0002), ("oga", "opso"): (423, 42, 2.0798e-5)},
-}
+# paper 000, Table 5: (first, second): (R+, R-, printed p), as hil.campaign.tables prints it beside ours
+TABLE5 = PAPER["table5"]
 TABLE6 = {"noc": {"catscg": 3, "ode": 1, "oga": 1, "opso": 0}, "doc": {"catscg": 3, "ode": 1, "oga": 1, "opso": 0}}
 # paper 000, Table 7: printed average ranks (3 decimals), chi-square, p
 TABLE7 = {"noc": ([1.667, 2.667, 2.4, 3.267], 23.76, 2.8034e-5), "doc": ([1.9, 2.467, 2.267, 3.367], 21.0, 1.0528e-4)}
