@@ -1,10 +1,14 @@
 """The drive emulator's firmware loop: sample -> control -> telemetry -> handle frames.
 
-Lockstep: simulated time advances only as the protocol allows. At each tuning instant the drive
-sends its capture window, keeps simulating to the modelled arrival of the answer (window and
-answer frames at the configured bitrate plus the host allowance), waits there for the host's
-Cycle_Done, and applies the new gains at exactly that sample. Real time: the drive paces
-simulated time to the wall clock, never waits, and applies gains when they arrive.
+Each tuning instant has a capture sample, where the drive sends its capture window, and an
+effect sample, the modelled arrival of the answer (window and answer frames at the configured
+bitrate plus the host allowance); with link.gains_take_effect = at_instant the window is taken
+that latency before the instant, so the gains take effect at the instant itself
+(firmware_sim.runner.cycle_schedule). Lockstep: simulated time advances only as the protocol
+allows; the drive simulates on to the effect sample, waits there for the host's Cycle_Done and
+applies the new gains at exactly that sample. Real time: the drive paces simulated time to the
+wall clock and never waits; gains that arrive before their effect sample are held until it,
+later ones apply on arrival.
 
 Everything received is checked: unknown ids are counted, wrong lengths and NaN, infinite or
 out-of-bounds gains are rejected with an Error_Report and never applied. When the host falls
@@ -21,7 +25,7 @@ import time
 import can
 import numpy as np
 
-from firmware_sim.runner import PlantRunner, tuning_steps
+from firmware_sim.runner import PlantRunner, cycle_schedule, tuning_steps
 from hil.protocol import codec as P
 from hil.protocol.budget import answer_latency_steps
 
@@ -50,6 +54,9 @@ class Drive:
         self.period_steps = round(self.tuner["period_s"] / dt)
         self.hb_steps = max(1, round(self.link["heartbeat_period_s"] / dt))
         self.latency_steps = self._latency_steps() if self.link["model_latency"] else 0
+        self.schedule = cycle_schedule(self.instants, self.latency_steps,
+                                       self.link["gains_take_effect"] == "at_instant")
+        self.hold_until: int | None = None   # real time: gains received before this sample wait for it
         self.state = P.IDLE
         self.axis_error = 0
         self.fallback = False
@@ -179,7 +186,7 @@ class Drive:
             self._ack(seq, P.ACK_NOT_RUNNING)   # held gains until Clear_Errors
             return
         self.pending = (seq, float(kp), float(ki))
-        if not self.lockstep:
+        if not self.lockstep and (self.hold_until is None or self.runner.k >= self.hold_until):
             self._apply_pending()
 
     def _on_bench_host(self, f: P.Frame) -> None:
@@ -310,9 +317,9 @@ class Drive:
         if not self.wait_for_start(start_timeout_s):
             log.error("no start command within %.1f s", start_timeout_s)
             return self.summary(time.perf_counter() - t0, started=False)
-        log.info("start: %s mode, %d samples, %d tuning instants, answer latency %d samples",
+        log.info("start: %s mode, %d samples, %d tuning instants, answer latency %d samples, gains take effect %s",
                  "lockstep" if self.lockstep else "real-time", self.runner.n_steps, len(self.instants),
-                 self.latency_steps)
+                 self.latency_steps, self.link["gains_take_effect"])
         if self.state == P.OPEN_LOOP:
             self._run_open_loop_capture()
         elif self.lockstep:
@@ -367,8 +374,8 @@ class Drive:
 
     def _run_lockstep(self) -> None:
         r = self.runner
-        for k_l in self.instants:
-            self._advance_with_heartbeats(k_l)
+        for k_capture, k_effect in self.schedule:
+            self._advance_with_heartbeats(k_capture)
             self.poll(0.0)
             self.check_watchdog()
             if self.state != P.CLOSED_LOOP:
@@ -376,12 +383,12 @@ class Drive:
             self._metrics_due()
             seq = self.send_window()
             self.awaited = seq   # its answer may come while we simulate on to the modelled arrival
-            self._advance_with_heartbeats(k_l + self.latency_steps)
+            self._advance_with_heartbeats(k_effect)
             if not self.fallback:
                 self._await_answer(seq)
             if self.pending is not None:
                 self._apply_pending()
-                if r.k - k_l > self.period_steps:
+                if r.k - k_capture > self.period_steps:
                     self.counters["deadline_misses"] += 1
         self._advance_with_heartbeats(r.n_steps)
 
@@ -402,8 +409,9 @@ class Drive:
     def _run_realtime(self) -> None:
         r = self.runner
         chunk = max(1, round(self.link["chunk_s"] / self.dt))
-        events = iter(self.instants)
-        k_next = next(events, -1)
+        events = iter(self.schedule)
+        k_next, k_effect = next(events, (-1, -1))
+        at_instant = self.link["gains_take_effect"] == "at_instant"
         self._warm_window()
         t0 = time.monotonic()
         overruns = 0
@@ -412,12 +420,18 @@ class Drive:
             self.poll(0.0)
             self.check_watchdog()
             target = min(r.k + chunk, k_next if k_next >= 0 else r.n_steps, r.n_steps)
+            if self.pending is not None and self.hold_until is not None:
+                target = min(target, max(self.hold_until, r.k))
             self._advance_with_heartbeats(target)
+            if self.pending is not None and self.hold_until is not None and r.k >= self.hold_until:
+                self._apply_pending()      # held for its effect sample
             if r.k == k_next:
                 if self.state == P.CLOSED_LOOP:
                     self._metrics_due()
                     self.send_window()
-                k_next = next(events, -1)
+                    if at_instant:
+                        self.hold_until = k_effect
+                k_next, k_effect = next(events, (-1, -1))
             delay = t0 + r.k * self.dt - time.monotonic()
             if delay > 0:
                 time.sleep(delay)

@@ -22,6 +22,24 @@ def tuning_steps(tuner_cfg: dict, n_steps: int) -> np.ndarray:
     return np.arange(first, n_steps, period, dtype=np.int64)
 
 
+def cycle_schedule(instants, latency_steps: int, at_instant: bool) -> list[tuple[int, int]]:
+    """(capture, effect) sample of each tuning instant: the window is taken at capture and the
+    gains chosen from it take effect at effect = capture + latency_steps.
+
+    at_instant: capture latency_steps before the instant, so that the gains take effect at the
+    instant itself, over the same period as in the zero-latency loop; never before the previous
+    gains took effect (no window exists before the first instant: its gains take effect
+    latency_steps after it, and the second window waits for them); else capture at the instant.
+    """
+    out = []
+    previous = int(instants[0]) if len(instants) else 0
+    for k in instants:
+        capture = max(int(k) - latency_steps, previous) if at_instant else int(k)
+        previous = capture + latency_steps
+        out.append((capture, previous))
+    return out
+
+
 class PlantRunner:
     """True motor + PI loop of one run, advanced in steps of dt (s) from sample 0."""
 

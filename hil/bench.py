@@ -78,6 +78,9 @@ class Host:
         self.link_cfg = bench["link"]
         self.dt = self.tcfg["dt_s"]
         self.period_steps = round(self.tcfg["period_s"] / self.dt)
+        n_w = round(self.tcfg["window_s"] / self.dt)
+        modelled = self.link_cfg["model_latency"]
+        self.latency_steps = answer_latency_steps(self.link_cfg, n_w + 1, self.dt) if modelled else 0
         lead_s, lead_when = tuner_lead(bench)
         self.tuner = None if self.tcfg["strategy"] == "fixed" else Catscg(run["motor"], self.tcfg, run["seed"],
                                                                              lead_s=lead_s, lead_when=lead_when)
@@ -186,12 +189,15 @@ class Host:
         wall = time.perf_counter() - self.t_start if self.t_start else 0.0
         misses = 0
         unacked = 0
+        late = 0
         for seq, (end, *_g) in res.sent.items():
             ack = res.acks.get(seq)
             if ack is None:
                 unacked += 1
                 misses += 1
-            elif ack[1] - end > self.period_steps:
+                continue
+            late += ack[1] - end > self.latency_steps
+            if ack[1] - end > self.period_steps:
                 misses += 1
                 log.info("deadline miss: gains %d for the window at sample %d took effect at %d", seq, end, ack[1])
         sim_s = round(res.last_sample * self.dt, 9)
@@ -204,6 +210,7 @@ class Host:
             "cycles": len(res.cycles),
             "windows": res.windows,
             "deadline_misses": misses,
+            "late_effects": late,     # gains that took effect after their modelled arrival (the lead)
             "unacked": unacked,
             "clipped_windows": res.clipped_windows,
             "frames": {"tx": self.link.counters["tx"], "rx": self.link.counters["rx"],

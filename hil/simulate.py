@@ -1,8 +1,9 @@
 """`hil simulate`: the closed loop in one process, plant (firmware_sim) and tuner (hil) side by side.
 
 Tuning instants are k_l = first + l * period (in samples). At k_l the tuner sees the window of
-the n_w steps before it and the measurement at k_l; its gains take effect at k_l + latency
-(0 here: the in-process loop answers at once).
+the n_w steps before it and the measurement at k_l, and its gains take effect at once. With a
+modelled latency (latency_steps, as the CAN bench has) each window is taken at its capture sample
+and its gains take effect latency_steps later (firmware_sim.runner.cycle_schedule).
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from firmware_sim.runner import PlantRunner, tuning_steps
+from firmware_sim.runner import PlantRunner, cycle_schedule, tuning_steps
 from hil.tuner.catscg import Catscg, Cycle
 
 
@@ -47,14 +48,16 @@ def cycle_stats(us: list[float]) -> dict:
 
 def run_closed_loop(cfg: dict, *, strategy: str | None = None, gains: tuple[float, float] | None = None,
                     decimate: int = 0, latency_steps: int = 0, compensate: str = "none",
-                    recorder=None) -> RunResult:
+                    gains_take_effect: str = "at_instant", recorder=None) -> RunResult:
     """Run the scenario of `cfg` (a validated run config) in process.
 
     strategy overrides tuner.strategy; gains sets the initial (for 'fixed', the only) gains;
     decimate > 0 keeps every decimate-th trace row for plots; latency_steps delays each new set
-    of gains after its tuning instant (compensate "always" or "reference_changes": the tuner
-    predicts over that lead, see Catscg's lead_s); recorder (hil.record.writer.Recorder)
-    records every cycle and the plant's truth at full rate over the 50 ms after t = 0, 1 and 2 s.
+    of gains after its window, taken latency_steps before the tuning instant (gains_take_effect
+    "at_instant") or at it ("on_arrival"), as the bench's link options say; compensate "always",
+    "reference_changes" or "transients": the tuner predicts over that lead (Catscg's lead_s);
+    recorder (hil.record.writer.Recorder) records every cycle and the plant's truth at full rate
+    over the 50 ms after t = 0, 1 and 2 s.
     """
     motor, scen, tcfg = cfg["motor"], cfg["scenario"], dict(cfg["tuner"])
     if strategy is not None:
@@ -71,11 +74,12 @@ def run_closed_loop(cfg: dict, *, strategy: str | None = None, gains: tuple[floa
     runner = PlantRunner(motor, scen, tcfg, cfg["seed"], window_steps=tuner.n_w if tuner else 0, decimate=decimate,
                          fine_spans=spans, fine_every=fine)
     instants = tuning_steps(tcfg, runner.n_steps) if tuner else []
+    schedule = cycle_schedule(instants, latency_steps, gains_take_effect == "at_instant")
     pending: list[tuple[int, np.ndarray]] = []
     cycles: list[Cycle] = []
     spans_due = list(spans)   # recorded as each span completes, so the writer works while we run
     t_wall = time.perf_counter()
-    for k_l in instants:
+    for k_l, k_effect in schedule:
         _advance_applying(runner, k_l, pending)
         if spans_due and runner.k * runner.dt >= spans_due[0][1]:
             record_truth(recorder, runner, [spans_due.pop(0)], overview=False)
@@ -85,7 +89,7 @@ def run_closed_loop(cfg: dict, *, strategy: str | None = None, gains: tuple[floa
         cycles.append(c)
         if recorder is not None:
             recorder.cycle(_Window(states, u), c, None, dt=runner.dt)
-        pending.append((int(k_l) + latency_steps, np.array(c.gains)))
+        pending.append((k_effect, np.array(c.gains)))
     _advance_applying(runner, runner.n_steps, pending)
     wall = time.perf_counter() - t_wall
     if recorder is not None:

@@ -158,10 +158,12 @@ def test_silent_host_leaves_the_drive_in_fallback_still_regulating(watchdog_benc
     finally:
         bus.shutdown()
     d = drive.drive
-    k_silent = d.instants[ANSWERED]                       # the first window left unanswered
-    # lockstep: the drive waits answer_timeout_s (wall) at the modelled arrival of the answer and
-    # gives up there: the fallback is at that simulated sample, exactly
-    assert s["fallback"] is True and s["fallback_step"] == k_silent + d.latency_steps
+    k_capture, k_effect = d.schedule[ANSWERED]           # the first window left unanswered
+    # lockstep: the drive waits answer_timeout_s (wall) at the modelled arrival of the answer (the
+    # tuning instant itself, the window having been taken the latency before) and gives up there:
+    # the fallback is at that simulated sample, exactly
+    assert k_effect == d.instants[ANSWERED] == k_capture + d.latency_steps
+    assert s["fallback"] is True and s["fallback_step"] == k_effect
     assert s["deadline_misses"] == 1
     assert s["samples"] == d.runner.n_steps and s["sim_s"] == 3.0   # it ran the whole scenario
     # it holds the last good gains: those of the last answered window (float32 on the wire)

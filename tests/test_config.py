@@ -197,5 +197,6 @@ def test_shipped_bench_configs_load(path):
     from hil.config import load_bench
 
     bench = load_bench(path)
-    assert bench["link"]["latency_compensation"] in ("none", "always", "reference_changes")
+    assert bench["link"]["latency_compensation"] in ("none", "always", "reference_changes", "transients")
+    assert bench["link"]["gains_take_effect"] in ("at_instant", "on_arrival")
     assert bench["run"]["tuner"]["period_s"] == 5e-3 and bench["time_mode"] in ("lockstep", "realtime")

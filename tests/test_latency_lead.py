@@ -1,17 +1,20 @@
-"""Latency compensation: the tuner predicts from where the drive will be when its gains arrive."""
+"""Latency: when the gains take effect, and the tuner predicting from where the drive will be then."""
 
 from __future__ import annotations
 
+import uuid
 from pathlib import Path
 
 import numpy as np
+import pytest
 
+from firmware_sim.runner import cycle_schedule, tuning_steps
 from hil.bench import tuner_lead
-from hil.config import build_run, load_bench
+from hil.config import ConfigError, build_run, load_bench
 from hil.models import bldc
 from hil.protocol.budget import answer_latency_steps
 from hil.simulate import run_closed_loop
-from hil.tuner.catscg import Catscg
+from hil.tuner.catscg import TRANSIENT_ERROR_RAD_S, Catscg
 from hil.tuner.costs import prediction_lead
 
 CONFIG = str(Path(__file__).resolve().parents[1] / "configs/bench/lockstep-virtual.yaml")
@@ -77,3 +80,97 @@ def test_in_process_latency_with_and_without_compensation_runs_600_cycles():
     # gated: the steady-state cycles decide as the uncompensated tuner does, those near a step differ
     same = [a.gains == b.gains for a, b in zip(late.cycles, gated.cycles, strict=True)]
     assert same[100] and not all(same)
+
+
+# ------------------------------------------------------------------ when the gains take effect
+
+def _bench(sets: list[str]):
+    """Drive (thread) and host on a private virtual bus; returns (host, instants)."""
+    from hil.bench import Host, open_bus, spawn_drive
+
+    bench = load_bench(CONFIG, [f"bus.channel=lead-{uuid.uuid4().hex[:8]}", "scenario.duration_s=0.3", *sets])
+    bus = open_bus(bench)
+    try:
+        host = Host(bench, bus)
+        drive, _ = spawn_drive(bench, CONFIG, [], None)
+        host.attach()
+        host.start()
+        host.run()
+        drive.join(10)
+    finally:
+        bus.shutdown()
+    tuner = bench["run"]["tuner"]
+    return host, [int(k) for k in tuning_steps(tuner, round(0.3 / tuner["dt_s"]))]
+
+
+def _ends_and_effects(host) -> tuple[list[int], list[int]]:
+    seqs = sorted(host.result.sent)
+    return [host.result.sent[s][0] for s in seqs], [host.result.acks[s][1] for s in seqs]
+
+
+def test_at_instant_takes_each_window_the_latency_early_and_applies_at_the_instant():
+    host, instants = _bench(["link.gains_take_effect=at_instant"])
+    n = host.latency_steps
+    ends, effects = _ends_and_effects(host)
+    assert n > 500 and len(ends) == len(instants) == 60
+    # no window exists before the first instant: its gains act n samples after it, and the second
+    # window waits for them (a window is taken under the gains in force)
+    assert ends[:2] == [instants[0], instants[0] + n] and effects[:2] == [instants[0] + n, instants[0] + 2 * n]
+    assert ends[2:] == [k - n for k in instants[2:]] and effects[2:] == instants[2:]
+    assert host.summary()["late_effects"] == 0 and host.summary()["deadline_misses"] == 0
+
+
+def test_on_arrival_takes_each_window_at_the_instant_and_applies_the_latency_later():
+    host, instants = _bench(["link.gains_take_effect=on_arrival"])
+    n = host.latency_steps
+    ends, effects = _ends_and_effects(host)
+    assert ends == instants and effects == [k + n for k in instants]
+
+
+def test_real_time_holds_early_gains_until_their_instant():
+    """Over the virtual bus the host answers within a millisecond, long before the modelled
+    2.66 ms: the drive holds the gains and applies them at the tuning instant itself."""
+    host, instants = _bench(["link.gains_take_effect=at_instant", "time_mode=realtime"])
+    n = host.latency_steps
+    ends, effects = _ends_and_effects(host)
+    assert len(ends) >= 55
+    assert all(e - w >= n for w, e in zip(ends, effects, strict=True))         # never before the instant
+    on_time = [e for w, e in zip(ends, effects, strict=True) if e - w == n]
+    first_two = {instants[0] + n, instants[0] + 2 * n}
+    assert len(on_time) >= 0.9 * len(ends) and set(on_time) - first_two <= set(instants)
+    assert host.summary()["late_effects"] == len(ends) - len(on_time)
+
+
+def test_in_process_loop_follows_the_same_schedule():
+    cfg = build_run(None, tuner="catscg-period-horizon", seed=2, sets=["scenario.duration_s=0.1"])
+    at = run_closed_loop(cfg, latency_steps=500, compensate="transients")
+    late = run_closed_loop(cfg, latency_steps=500, compensate="transients", gains_take_effect="on_arrival")
+    instants = [int(k) for k in tuning_steps(cfg["tuner"], 20_000)]
+    assert [c.step for c in at.cycles] == [instants[0], instants[0] + 500] + [k - 500 for k in instants[2:]]
+    assert [c.step for c in late.cycles] == instants
+    assert at.ise != late.ise
+    assert cycle_schedule(instants, 0, True) == cycle_schedule(instants, 0, False) == [(k, k) for k in instants]
+
+
+def test_at_instant_needs_the_latency_under_the_period():
+    with pytest.raises(ConfigError, match="link.gains_take_effect") as e:
+        load_bench(CONFIG, ["link.host_allowance_s=4e-3"])
+    assert "under the tuning period" in str(e.value)
+    assert load_bench(CONFIG, ["link.host_allowance_s=4e-3", "link.gains_take_effect=on_arrival"])
+    assert load_bench(CONFIG, ["link.host_allowance_s=4e-3", "link.model_latency=false"])
+
+
+def test_transients_lead_also_while_the_speed_still_settles():
+    """reference_changes skips the lead once the reference is flat; transients keeps it while the
+    speed error exceeds TRANSIENT_ERROR_RAD_S (the settling after a step), and not in steady state."""
+    cfg = build_run(None, tuner="catscg-period-horizon")
+    flat = np.full(100 + 200, 100.0)
+    settling = np.array([0.0, 111.0, 4.0, -2.0, 0.05])
+    steady = np.array([0.0, 100.0 + 0.5 * TRANSIENT_ERROR_RAD_S, 4.0, -2.0, 0.05])
+    gated = Catscg(cfg["motor"], cfg["tuner"], 1, lead_s=2.5e-3, lead_when="reference_changes")
+    tr = Catscg(cfg["motor"], cfg["tuner"], 1, lead_s=2.5e-3, lead_when="transients")
+    assert not gated._needs_lead(flat, settling) and tr._needs_lead(flat, settling)
+    assert not tr._needs_lead(flat, steady)
+    step = flat.copy()
+    step[150:] = 125.0
+    assert gated._needs_lead(step, steady) and tr._needs_lead(step, steady)

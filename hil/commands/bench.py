@@ -30,7 +30,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, help="seed of the run (overrides run.seed)")
     p.add_argument("--set", dest="sets", action="append", default=[], metavar="PATH=VALUE",
                    help="override a field: link.*, bus.*, node_id, time_mode, or motor./scenario./tuner.*")
-    p.add_argument("--drive-log", metavar="FILE", help="where the spawned drive logs (default: a temp file)")
+    p.add_argument("--drive-log", metavar="FILE",
+                   help="where a spawned firmware-sim process logs (default: a temp file, kept only if the run fails)")
     p.add_argument("--record", metavar="LOG.mcap", help="write the run's MCAP record (frames, cycles, config, summary)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
 
@@ -43,9 +44,11 @@ def run(args: argparse.Namespace) -> int:
     sets = list(args.sets) + ([f"run.seed={args.seed}"] if args.seed is not None else [])
     bench = load_bench(args.config, sets)
     drive = None
+    drive_process = args.spawn_drive and bench["bus"]["interface"] != "virtual"   # else a thread logging here
+    log_path = None
     if args.drive_log:
         log_path = Path(args.drive_log)
-    else:
+    elif drive_process:
         log_path = Path(tempfile.mkstemp(prefix="firmware-sim-", suffix=".log")[1])
     recorder = None
     if args.record:
@@ -68,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
             host.start()
             host.run()
         except DriveLost as e:
-            print(f"hil bench: {e}; drive log: {log_path if args.spawn_drive else 'n/a'}", file=sys.stderr)
+            print(f"hil bench: {e}; drive log: {log_path or 'n/a'}", file=sys.stderr)
             return 1
         out = host.summary()
     finally:
@@ -80,8 +83,10 @@ def run(args: argparse.Namespace) -> int:
                 recorder.summary(out)
             recorder.finish()
     out["config"] = args.config
-    if args.spawn_drive:
-        out["drive_log"] = str(log_path)
+    if args.drive_log:
+        out["drive_log"] = args.drive_log
+    elif log_path is not None:
+        log_path.unlink(missing_ok=True)   # the run went well: no temp file left behind
     emit(out, args.json, [
         f"bench {out['time_mode']} ({out['quantization']}): ISE {out['ise']:.4f} over {out['sim_s']} s "
         f"in {out['wall_s']:.2f} s",

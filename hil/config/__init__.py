@@ -23,6 +23,7 @@ from hil.config.schema import (
     Number,
     Sequence,
 )
+from hil.protocol.budget import answer_latency_s
 
 __all__ = ["ConfigError", "CONFIG_DIR", "build_run", "load_bench", "load_run", "load_section", "section_path"]
 
@@ -362,7 +363,8 @@ LINK = Fields({
     "data_bitrate": Nullable(POS),
     "quantization": Choice("wire", "exact"),
     "model_latency": Choice(True, False),
-    "latency_compensation": Choice("none", "always", "reference_changes"),
+    "latency_compensation": Choice("none", "always", "reference_changes", "transients"),
+    "gains_take_effect": Choice("at_instant", "on_arrival"),
     "host_allowance_s": NONNEG,
     "heartbeat_period_s": POS,
     "metrics_every": Number(min=1, integer=True),
@@ -374,7 +376,7 @@ LINK = Fields({
     "chunk_s": POS,
     "capture_every_s": POS,
 }, defaults={"bitrate": 1_000_000, "data_bitrate": None, "quantization": "wire", "model_latency": True,
-             "latency_compensation": "reference_changes",
+             "latency_compensation": "transients", "gains_take_effect": "at_instant",
              "host_allowance_s": 5.0e-4, "heartbeat_period_s": 0.02, "metrics_every": 10,
              "host_heartbeat_period_s": 0.02,
              "watchdog_timeout_s": 0.1, "answer_timeout_s": 2.0, "attach_timeout_s": 10.0,
@@ -448,5 +450,13 @@ def load_bench(path: str | os.PathLike, sets: list[str] | tuple = (), seed: int 
     if link["quantization"] == "wire" and round(run["tuner"]["window_s"] / run["tuner"]["dt_s"]) + 1 > 11:
         raise ConfigError(file, "link.quantization", "a wire (classic CAN) window carries at most 11 samples; "
                           "shorten tuner.window_s or use quantization: exact")
+    if link["gains_take_effect"] == "at_instant" and link["model_latency"]:
+        tuner = run["tuner"]
+        latency = answer_latency_s(link, round(tuner["window_s"] / tuner["dt_s"]) + 1)
+        if latency >= tuner["period_s"]:
+            raise ConfigError(file, "link.gains_take_effect",
+                              f"at_instant takes each window the answer latency ({latency * 1e3:.3g} ms) before its "
+                              f"tuning instant, which must stay under the tuning period ({tuner['period_s'] * 1e3:.3g} "
+                              "ms); lower link.host_allowance_s or use on_arrival")
     return {"run": run, "bus": bus, "node_id": node, "time_mode": mode, "link": link, "drive": drive,
             "sources": {"bench": file, "bus": bus_source, **run["sources"]}}

@@ -18,7 +18,10 @@ from hil.tuner.dc_costs import dc_prediction_lead
 
 # strategy -> (identification optimiser, prediction optimiser)
 STRATEGY_OPTIMIZERS = {"catscg": "code", "ode": "ode", "oga": "oga", "opso": "opso"}
-LEAD_WHEN = ("always", "reference_changes")
+LEAD_WHEN = ("always", "reference_changes", "transients")
+# "transients": a speed error (rad/s) beyond this at the window's end means the drive is still
+# moving after a step: 10x the DOC speed noise (+-0.1 rad/s), 1 % of the smallest reference
+TRANSIENT_ERROR_RAD_S = 1.0
 TUNER_STREAM = 1
 
 
@@ -69,10 +72,12 @@ class Catscg:
     def __init__(self, motor: dict, tuner: dict, seed: int, lead_s: float = 0.0, lead_when: str = "always"):
         """lead_s: time (s) from a tuning instant to the arrival of its gains at the drive; the
         prediction then starts from the model's state at that arrival, under the gains in force
-        (0: the paper's loop, gains act at the tuning instant). lead_when: "always", or
-        "reference_changes": only when the reference changes within the lead or the horizon (in
-        steady state the drive hardly moves during the lead, and the model's error in predicting
-        it would only add noise)."""
+        (0: the paper's loop, gains act at the tuning instant). lead_when: "always";
+        "reference_changes": only when the reference changes within the lead or the horizon;
+        "transients": then, and also while the speed error at the window's end exceeds
+        TRANSIENT_ERROR_RAD_S (the settling after a step). In steady state the drive hardly moves
+        during the lead, and the model's error in predicting it (it has no load beyond
+        tau_L_max_Nm) would only add noise."""
         if lead_when not in LEAD_WHEN:
             raise ValueError(f"lead_when must be one of {LEAD_WHEN}, got {lead_when!r}")
         self.lead_when = lead_when
@@ -144,7 +149,7 @@ class Catscg:
         nt = self.n_theta
         p[PRED_HEADER:PRED_HEADER + nt] = ident.x
         x0 = states[-1]
-        if self.n_lead and (self.lead_when == "always" or ref.max() != ref.min()):
+        if self.n_lead and self._needs_lead(ref, x0):
             h = p[:PRED_HEADER]
             x0 = self._lead(ident.x, np.ascontiguousarray(x0), self.gains, np.ascontiguousarray(ref[:self.n_lead]),
                             h[0], h[1], h[3], h[4], h[5])
@@ -161,6 +166,12 @@ class Catscg:
             pred_violations=pred.violations, evaluations=ident.evaluations + pred.evaluations,
             id_us=(t1 - t0) / 1e3, pred_us=(t2 - t1) / 1e3,
         )
+
+    def _needs_lead(self, ref: np.ndarray, x0: np.ndarray) -> bool:
+        """Whether the drive moves during the lead enough for predicting it to pay (see lead_when)."""
+        if self.lead_when == "always" or ref.max() != ref.min():
+            return True
+        return self.lead_when == "transients" and abs(ref[0] - x0[1]) > TRANSIENT_ERROR_RAD_S
 
     def restore(self, state_before: dict, theta_before, gains_before) -> None:
         """Put the tuner's memory back to what it was on entry to a cycle (a Cycle's or a record's
