@@ -1,13 +1,15 @@
 """ISE of `hil bench` (lockstep, in-process virtual bus) against `hil simulate`, per seed.
 
 What the wire costs the tuner: the realistic link (wire quantisation and the modelled answer
-latency, configs/bench/lockstep-virtual.yaml) and its parts, against the in-process loop on the
-same seeds. A `noise floor` variant re-runs `hil simulate` with the initial kp 2 % off (it acts
+latency, configs/bench/lockstep-virtual.yaml; `default`: gains taking effect at the tuning
+instants, the lead predicted in transients) and its parts and alternatives (`on_arrival`: the
+window taken at the instant, the gains acting the latency later), against the in-process loop on
+the same seeds. A `noise floor` variant re-runs `hil simulate` with the initial kp 2 % off (it acts
 for the first 50 us only): how far single seeds move when nothing but the optimisers' path changes.
 
   python benchmarks/bench_wire_vs_simulate.py                   # seeds 1..30, NOC and DOC, ~6 min
-  python benchmarks/bench_wire_vs_simulate.py --seeds 100 --variants wire_latency_compensated_at_steps \
-      --bench configs/bench/lockstep-virtual-horizon.yaml      # the tuner's realistic latency, ~4 min
+  python benchmarks/bench_wire_vs_simulate.py --seeds 100 --variants default \\
+      --bench configs/bench/lockstep-virtual-horizon.yaml      # the tuner's realistic latency, ~7 min
 
 Prints one JSON object: per scenario the reference mean ISE and, per variant, the mean ISE, the
 difference of the means (%), the single-seed differences (%): smallest, largest, mean and its
@@ -24,14 +26,22 @@ from multiprocessing import Pool
 
 BENCH = "configs/bench/lockstep-virtual.yaml"
 TUNER = "catscg-period-horizon"
+ARRIVAL = "link.gains_take_effect=on_arrival"
 VARIANTS = {   # name -> bench --set overrides (None: hil simulate with these run overrides)
-    "wire_latency": ["link.quantization=wire", "link.model_latency=true", "link.latency_compensation=none"],
+    "default": ["link.quantization=wire", "link.model_latency=true", "link.gains_take_effect=at_instant",
+                "link.latency_compensation=transients"],
+    "at_instant_uncompensated": ["link.quantization=wire", "link.model_latency=true",
+                                 "link.gains_take_effect=at_instant", "link.latency_compensation=none"],
+    "wire_latency": ["link.quantization=wire", "link.model_latency=true", "link.latency_compensation=none", ARRIVAL],
     "wire_only": ["link.quantization=wire", "link.model_latency=false"],
-    "latency_only": ["link.quantization=exact", "link.model_latency=true", "link.latency_compensation=none"],
+    "latency_only": ["link.quantization=exact", "link.model_latency=true", "link.latency_compensation=none",
+                     ARRIVAL],
     "wire_latency_compensated": ["link.quantization=wire", "link.model_latency=true",
-                                 "link.latency_compensation=always"],
+                                 "link.latency_compensation=always", ARRIVAL],
     "wire_latency_compensated_at_steps": ["link.quantization=wire", "link.model_latency=true",
-                                          "link.latency_compensation=reference_changes"],
+                                          "link.latency_compensation=reference_changes", ARRIVAL],
+    "wire_latency_compensated_transients": ["link.quantization=wire", "link.model_latency=true",
+                                            "link.latency_compensation=transients", ARRIVAL],
     "noise_floor": None,
 }
 

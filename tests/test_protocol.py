@@ -124,7 +124,8 @@ def test_decode_checks():
 
 # ------------------------------------------------------------------------------------------ windows
 
-RES = {"Theta_Rel": 5e-5, "Speed": 0.05, "Ia": 0.08, "Ib": 0.08, "Voltage": 0.5, "Theta_End": 1e-4}
+RES = {"Theta_Rel": 5e-5, "Speed": 0.05, "Ia": 0.08, "Ib": 0.08, "Voltage": 0.5, "Theta_End": 1e-4,
+       "Current_Fine": 1.25e-3}
 
 
 def _random_window(rng: np.random.Generator, n1: int = N1):
@@ -170,9 +171,19 @@ def test_wire_window_round_trip_within_half_a_resolution(seed, seq, end):
     assert np.all(np.abs(rel_got - rel_true) <= RES["Theta_Rel"] + tol)  # two relative values, each half a step
     for j, name in ((1, "Speed"), (2, "Ia"), (3, "Ib")):
         assert np.all(np.abs(w.states[:, j] - states[:, j]) <= RES[name] / 2 + tol), name
+    # the last sample's currents (the prediction's initial state) get Capture_End's fine residual
+    assert np.all(np.abs(w.states[-1, 2:4] - states[-1, 2:4]) <= RES["Current_Fine"] / 2 + tol)
     assert np.all(np.abs(w.u - u) <= RES["Voltage"] / 2 + tol)
     # the PI integral travels as one float32
     assert np.all(w.states[:, 4] == np.float32(states[-1, 4]))
+
+
+def test_a_clipped_end_current_gets_no_fine_residual():
+    states, u = _random_window(np.random.default_rng(2))
+    states[-1, 2], states[-1, 3] = 170.0, 12.3456
+    (w,), _ = _decode_all(P.window_frames(P.Codec(0), 1, 10, states, u, exact=False))
+    assert w.clip_flags == 4 and w.states[-1, 2] == pytest.approx(163.76, abs=1e-3)   # clipped and flagged
+    assert w.states[-1, 3] == pytest.approx(12.3456, abs=RES["Current_Fine"] / 2 + 1e-9)
 
 
 @settings(max_examples=100, deadline=None)

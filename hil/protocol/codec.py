@@ -127,6 +127,11 @@ def signal_range(message: str, signal: str) -> tuple[float, float]:
     return float(s.minimum), float(s.maximum)
 
 
+def signal_scale(message: str, signal: str) -> float:
+    """Resolution of a signal (its DBC scale)."""
+    return float(database().get_message_by_name(message).get_signal_by_name(signal).scale)
+
+
 def finite(*values: float) -> bool:
     return all(math.isfinite(v) for v in values)
 
@@ -175,11 +180,27 @@ def window_frames(codec: Codec, seq: int, end_sample: int, states: np.ndarray, u
     header = {"Drive_Mux": MUX_HEADER, "Clip_Flags": clip, "Window_Seq": seq & 0xFFFF, "N_Samples": n1,
               "End_Sample": end_sample & 0xFFFFFFFF}
     end = {"Drive_Mux": MUX_END, "Theta_End": round(theta_end % TWO_PI, 4) % 6.5535,
-           "Integral": float(states[-1, 4])}
+           "Integral": float(states[-1, 4]),
+           "Ia_Fine": _fine(float(states[-1, 2]), "Ia"), "Ib_Fine": _fine(float(states[-1, 3]), "Ib")}
     return [codec.encode("Bench_Drive", header), *frames, codec.encode("Bench_Drive", end)]
 
 
 _RANGES = {name: signal_range("Bench_Drive", name) for name in _SAMPLE_FIELDS}
+_FINE = {"Ia": "Ia_Fine", "Ib": "Ib_Fine"}
+_FINE_RANGES = {name: signal_range("Bench_Drive", fine) for name, fine in _FINE.items()}
+_SCALES = {name: signal_scale("Bench_Drive", name) for name in _FINE}
+
+
+def _fine(v: float, name: str) -> float:
+    """What a current's sample signal (rounded to its scale by cantools) lacks of v (A): the
+    Capture_End residual of the window's last sample; 0 for a clipped value (the window is
+    flagged and not tuned on)."""
+    lo, hi = _RANGES[name]
+    if not lo <= v <= hi:
+        return 0.0
+    q = _SCALES[name]
+    flo, fhi = _FINE_RANGES[name]
+    return min(max(v - q * round(v / q), flo), fhi)
 
 
 @dataclass
@@ -241,6 +262,7 @@ class WindowAssembler:
             c["rows"][int(s["Drive_Mux"])] = (s["Theta_Rel"], s["Speed"], s["Ia"], s["Ib"], None, s["Voltage"])
         elif s["Drive_Mux"] == MUX_END:
             c["theta_end"], c["integral"] = s["Theta_End"], s["Integral"]
+            c["fine"] = (s["Ia_Fine"], s["Ib_Fine"])
         else:
             return None
         return self._complete()
@@ -260,6 +282,8 @@ class WindowAssembler:
                 states[k] = (c["theta_end"] + r[0], r[1], r[2], r[3], c["integral"])
             if k < n1 - 1:
                 u[k] = r[5]
+        if not c["exact"]:
+            states[-1, 2:4] += c["fine"]     # the window ends on currents to 1.25 mA
         self._cur = None
         return Window(seq=c["seq"], end_sample=c["end"], states=states, u=u, clip_flags=c["clip"])
 
