@@ -15,7 +15,8 @@ from hil.models import bldc
 from hil.protocol.budget import answer_latency_steps
 from hil.simulate import run_closed_loop
 from hil.tuner.catscg import TRANSIENT_ERROR_RAD_S, Catscg
-from hil.tuner.costs import prediction_lead
+from hil.tuner.costs import prediction_lead, steady_load
+from hil.tuner.dc_costs import dc_steady_load
 
 CONFIG = str(Path(__file__).resolve().parents[1] / "configs/bench/lockstep-virtual.yaml")
 
@@ -174,3 +175,52 @@ def test_transients_lead_also_while_the_speed_still_settles():
     step = flat.copy()
     step[150:] = 125.0
     assert gated._needs_lead(step, steady) and tr._needs_lead(step, steady)
+
+
+def _balanced_window(th, load_nm, pp=11.0, n=11):
+    """BLDC window states whose model acceleration is zero at every sample under `load_nm`:
+    ib solved per sample (dw is linear in ib)."""
+    rng = np.random.default_rng(3)
+    loaded = th.copy()
+    loaded[6] = load_nm
+    states = np.zeros((n, 5))
+    states[:, 0] = 0.4 + 0.008 * np.arange(n)      # inside one 60-degree sector
+    states[:, 1] = 100.0
+    states[:, 2] = rng.uniform(2.0, 3.0, n)
+    for k in range(n):
+        d0 = bldc.rates(states[k, 0], 100.0, states[k, 2], 0.0, 0.0, loaded, pp)[1]
+        d1 = bldc.rates(states[k, 0], 100.0, states[k, 2], 1.0, 0.0, loaded, pp)[1]
+        states[k, 3] = -d0 / (d1 - d0)
+    return states
+
+
+def test_steady_load_is_the_load_a_balanced_window_holds():
+    motor = build_run(None)["motor"]
+    th = bldc.theta_of([motor[n] for n in bldc.PARAM_NAMES])
+    for load in (0.0, 0.8, 1.3):
+        assert steady_load(th, _balanced_window(th, load), 11.0) == pytest.approx(load, abs=1e-9)
+    dc_th = np.array([2.0, 0.5, 10.0, 0.1, 3.0, 0.0])
+    ia = np.linspace(1.0, 1.2, 11)
+    w = (dc_th[4] * ia - 0.7) / dc_th[3]          # K/J ia - Bm/J w - TL/J = 0 with TL/J = 0.7
+    dc_states = np.column_stack([ia, w, np.zeros(11)])
+    assert dc_steady_load(dc_th, dc_states, 1.0) == pytest.approx(0.7, abs=1e-12)
+
+
+def test_a_lead_from_steady_state_with_the_steady_load_follows_the_loaded_drive():
+    """A drive holding 1 N m: the identified model (tau_L at its 0.05 N m bound) mispredicts the
+    3.75 ms lead (its currents by amperes); with the steady load from the window the lead is the
+    loaded drive's."""
+    motor = build_run(None)["motor"]
+    th = bldc.theta_of([motor[n] for n in bldc.PARAM_NAMES])
+    states = _balanced_window(th, 1.0)
+    x0 = states[-1].copy()
+    x0[4] = 0.2                                     # integral: the PI holds ki * 0.2 = 40 V
+    ref = np.full(150, 100.0)
+    gains = np.array([50.0, 200.0])
+    loaded, bounded, held = th.copy(), th.copy(), th.copy()
+    loaded[6], bounded[6] = 1.0, 0.05
+    held[6] = steady_load(bounded, states, 11.0)
+    lead = [prediction_lead(t, x0, gains, ref, 11.0, 2.5e-5, -250.0, 250.0, 2.0) for t in (loaded, bounded, held)]
+    truth, drift, hold = lead
+    assert np.abs(drift[2:4] - truth[2:4]).max() > 1.0          # A
+    assert np.allclose(hold, truth, rtol=0, atol=1e-9)

@@ -13,8 +13,8 @@ import numpy as np
 
 from hil.models import bldc, dc
 from hil.optim import OptimizerState, hyper_vector, minimize
-from hil.tuner.costs import ID_HEADER, PRED_HEADER, PRED_MODES, prediction_lead
-from hil.tuner.dc_costs import dc_prediction_lead
+from hil.tuner.costs import ID_HEADER, PRED_HEADER, PRED_MODES, prediction_lead, steady_load
+from hil.tuner.dc_costs import dc_prediction_lead, dc_steady_load
 
 # strategy -> (identification optimiser, prediction optimiser)
 STRATEGY_OPTIMIZERS = {"catscg": "code", "ode": "ode", "oga": "oga", "opso": "opso"}
@@ -48,9 +48,10 @@ class Cycle:
         return self.id_us + self.pred_us
 
 
-# motor kind -> (model module, state columns, identification kind, prediction kind, lead kernel)
-MODELS = {"bldc": (bldc, 5, "bldc_identification", "bldc_prediction", prediction_lead),
-          "dc": (dc, 3, "dc_tuner_identification", "dc_tuner_prediction", dc_prediction_lead)}
+# motor kind -> (model module, state columns, identification kind, prediction kind, lead kernel,
+# steady-load kernel, index of the load in Theta)
+MODELS = {"bldc": (bldc, 5, "bldc_identification", "bldc_prediction", prediction_lead, steady_load, 6),
+          "dc": (dc, 3, "dc_tuner_identification", "dc_tuner_prediction", dc_prediction_lead, dc_steady_load, 5)}
 
 
 def theta_bounds(motor: dict, ident: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -75,9 +76,11 @@ class Catscg:
         (0: the paper's loop, gains act at the tuning instant). lead_when: "always";
         "reference_changes": only when the reference changes within the lead or the horizon;
         "transients": then, and also while the speed error at the window's end exceeds
-        TRANSIENT_ERROR_RAD_S (the settling after a step). In steady state the drive hardly moves
-        during the lead, and the model's error in predicting it (it has no load beyond
-        tau_L_max_Nm) would only add noise."""
+        TRANSIENT_ERROR_RAD_S (the settling after a step); a lead that starts in steady state
+        runs with the load that makes the model's mean acceleration over the window zero (the
+        load the drive holds, which the identification, tau_L <= tau_L_max_Nm, cannot see). In
+        steady state the drive hardly moves during the lead, and the model's error in predicting
+        it would only add noise."""
         if lead_when not in LEAD_WHEN:
             raise ValueError(f"lead_when must be one of {LEAD_WHEN}, got {lead_when!r}")
         self.lead_when = lead_when
@@ -102,7 +105,8 @@ class Catscg:
         self.k_lo = np.array([pred["kp"][0], pred["ki"][0]])
         self.k_hi = np.array([pred["kp"][1], pred["ki"][1]])
         self.state = OptimizerState.from_seed(seed, TUNER_STREAM)
-        _model, self.n_state, self.id_kind, self.pred_kind, self._lead = MODELS[motor["kind"]]
+        _model, self.n_state, self.id_kind, self.pred_kind, self._lead, self._steady_load, self._load_index = \
+            MODELS[motor["kind"]]
         self.n_theta = self.id_lo.size
         pp = float(motor.get("pole_pairs", 1))
         mode = 0.0 if ident["integration"] == "backward" else 1.0
@@ -151,7 +155,11 @@ class Catscg:
         x0 = states[-1]
         if self.n_lead and self._needs_lead(ref, x0):
             h = p[:PRED_HEADER]
-            x0 = self._lead(ident.x, np.ascontiguousarray(x0), self.gains, np.ascontiguousarray(ref[:self.n_lead]),
+            th = ident.x
+            if self.lead_when == "transients" and abs(ref[0] - x0[1]) <= TRANSIENT_ERROR_RAD_S:
+                th = th.copy()   # steady before a step: the lead holds the load the drive holds
+                th[self._load_index] = self._steady_load(th, states, h[0])
+            x0 = self._lead(th, np.ascontiguousarray(x0), self.gains, np.ascontiguousarray(ref[:self.n_lead]),
                             h[0], h[1], h[3], h[4], h[5])
         p[PRED_HEADER + nt:PRED_HEADER + nt + ns] = x0
         p[PRED_HEADER + nt + ns:] = ref[self.n_lead:]   # (lead skipped: the reference is constant anyway)

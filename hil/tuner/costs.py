@@ -135,3 +135,16 @@ def prediction_lead(th, x0, gains, ref, pp, dt, u_min, u_max, mode):
         x[3] += dt * d3
         x[4] += dt * err
     return x
+
+
+@nb.njit(cache=True)
+def steady_load(th, states, pp):
+    """tau_L (N m, Theta_7) that makes the model's mean acceleration over the window zero: the
+    load a drive in steady state holds, which the identification (tau_L <= tau_L_max_Nm) cannot
+    see. states (n, 5) measured [theta, w, ia, ib, integral]."""
+    free = th.copy()
+    free[6] = 0.0
+    acc = 0.0
+    for k in range(states.shape[0]):
+        acc += bldc.rates(states[k, 0], states[k, 1], states[k, 2], states[k, 3], 0.0, free, pp)[1]
+    return acc / states.shape[0] / th[5]

@@ -97,3 +97,13 @@ def dc_prediction_lead(th, x0, gains, ref, pp, dt, u_min, u_max, mode):
         x[1] += dt * d1
         x[2] += dt * err
     return x
+
+
+@nb.njit(cache=True)
+def dc_steady_load(th, states, pp):
+    """Theta_6 (T_L/J) that makes the model's mean acceleration over the window zero (see
+    costs.steady_load). states (n, 3) measured [ia, w, integral]; pp unused."""
+    acc = 0.0
+    for k in range(states.shape[0]):
+        acc += th[4] * states[k, 0] - th[3] * states[k, 1]
+    return acc / states.shape[0]
