@@ -21,6 +21,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections import deque
 
 import can
 import numpy as np
@@ -56,7 +57,10 @@ class Drive:
         self.latency_steps = self._latency_steps() if self.link["model_latency"] else 0
         self.schedule = cycle_schedule(self.instants, self.latency_steps,
                                        self.link["gains_take_effect"] == "at_instant")
-        self.hold_until: int | None = None   # real time: gains received before this sample wait for it
+        self.hold_until: int | None = None   # real time: held gains take effect at this sample
+        # real time, at_instant: (window seq, effect sample) of the windows sent and not yet
+        # answered (Cycle_Done); gains answer the oldest, and wait for its effect sample
+        self.unanswered: deque[tuple[int, int]] = deque(maxlen=8)
         self.state = P.IDLE
         self.axis_error = 0
         self.fallback = False
@@ -185,9 +189,15 @@ class Drive:
         if self.fallback:
             self._ack(seq, P.ACK_NOT_RUNNING)   # held gains until Clear_Errors
             return
+        if self.lockstep:
+            self.pending = (seq, float(kp), float(ki))
+            return
+        if self.pending is not None:
+            self._apply_pending()   # newer gains came before the held ones' effect sample: those act now
         self.pending = (seq, float(kp), float(ki))
-        if not self.lockstep and (self.hold_until is None or self.runner.k >= self.hold_until):
-            self._apply_pending()
+        self.hold_until = self.unanswered[0][1] if self.unanswered else None
+        if self.hold_until is None or self.runner.k >= self.hold_until:
+            self._apply_pending()   # on arrival, or late
 
     def _on_bench_host(self, f: P.Frame) -> None:
         s = f.signals
@@ -205,8 +215,11 @@ class Drive:
                 self.runner.open_loop_v = float(v)
         elif mux == P.HOST_CYCLE_DONE:
             seq = int(s["Done_Window_Seq"])
-            if not self.lockstep:
-                return   # real time waits for nobody
+            if not self.lockstep:   # real time waits for nobody; that window is answered
+                if any(w == seq for w, _k in self.unanswered):
+                    while self.unanswered.popleft()[0] != seq:
+                        pass
+                return
             if seq != self.awaited:
                 # an answer to a window not sent yet (or long gone) would let a later window pass unanswered
                 self.reject(P.BAD_VALUE, f.raw, f"Cycle_Done for window {seq}, awaiting {self.awaited}")
@@ -428,9 +441,9 @@ class Drive:
             if r.k == k_next:
                 if self.state == P.CLOSED_LOOP:
                     self._metrics_due()
-                    self.send_window()
+                    seq = self.send_window()
                     if at_instant:
-                        self.hold_until = k_effect
+                        self.unanswered.append((seq, k_effect))
                 k_next, k_effect = next(events, (-1, -1))
             delay = t0 + r.k * self.dt - time.monotonic()
             if delay > 0:

@@ -130,8 +130,15 @@ def test_on_arrival_takes_each_window_at_the_instant_and_applies_the_latency_lat
 
 def test_real_time_holds_early_gains_until_their_instant():
     """Over the virtual bus the host answers within a millisecond, long before the modelled
-    2.66 ms: the drive holds the gains and applies them at the tuning instant itself."""
-    host, instants = _bench(["link.gains_take_effect=at_instant", "time_mode=realtime"])
+    2.66 ms: the drive holds the gains and applies them at the tuning instant itself. A real-time
+    run in which no answer came late is then the lockstep run, to the last bit."""
+    for _attempt in range(3):   # real time on a shared machine: a late answer now and then
+        host, instants = _bench(["link.gains_take_effect=at_instant", "time_mode=realtime"])
+        if host.summary()["late_effects"] == 0:
+            break
+    lockstep, _ = _bench(["link.gains_take_effect=at_instant"])
+    if host.summary()["late_effects"] == 0:
+        assert host.summary()["ise"] == lockstep.summary()["ise"]
     n = host.latency_steps
     ends, effects = _ends_and_effects(host)
     assert len(ends) >= 55

@@ -120,12 +120,15 @@ class Catscg:
     def _warm_up(self) -> None:
         """Load (or compile) both stages' kernels now, so the first real cycle meets its deadline.
 
-        Runs one cycle on a still motor with a scratch generator state; the tuner's memory is
-        left exactly as it was.
+        Runs one cycle on a still motor with a scratch generator state, with a reference step
+        ahead so that a lead (and its steady load) runs too; the tuner's memory is left exactly
+        as it was.
         """
         memory = (self.state, self.theta.copy(), self.gains.copy())
         self.state = OptimizerState.from_seed(0, TUNER_STREAM)
-        self.cycle(0, np.zeros((self.n_w + 1, self.n_state)), np.zeros(self.n_w), np.zeros(self.n_ref))
+        ref = np.zeros(self.n_ref)
+        ref[-1] = 1.0
+        self.cycle(0, np.zeros((self.n_w + 1, self.n_state)), np.zeros(self.n_w), ref)
         self.state, self.theta, self.gains = memory
 
     def cycle(self, step: int, states: np.ndarray, u: np.ndarray, ref: np.ndarray) -> Cycle:
