@@ -7,7 +7,8 @@ Examples:
   hil bench --config ... --set link.quantization=exact --set link.model_latency=false
 
 The JSON has ise (the drive's ground-truth metrics), wall_s, sim_s, cycles, deadline_misses,
-frames (tx, rx, rejected, lost), bus_load_pct (worst-case stuffing) and cycle_us (p50, p99, max).
+late_effects (gains that took effect after their modelled arrival: real time only), frames (tx,
+rx, rejected, lost), bus_load_pct (worst-case stuffing) and cycle_us (p50, p99, max).
 Exit 0 when the scenario completed; 1 when the drive is lost; 2 on a bad config.
 """
 
