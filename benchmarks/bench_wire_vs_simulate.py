@@ -24,8 +24,6 @@ import statistics
 import sys
 from multiprocessing import Pool
 
-from hil.campaign.runner import one_kernel_thread
-
 BENCH = "configs/bench/lockstep-virtual.yaml"
 TUNER = "catscg-period-horizon"
 ARRIVAL = "link.gains_take_effect=on_arrival"
@@ -94,7 +92,7 @@ def main() -> int:
     ap.add_argument("--bench", default=BENCH, help=f"bench config (default {BENCH}; "
                     "configs/bench/lockstep-virtual-horizon.yaml: this tuner's realistic host allowance)")
     ap.add_argument("--set", dest="sets", action="append", default=[], metavar="PATH=VALUE",
-                    help="extra bench override for every bench variant, e.g. link.host_allowance_s=1.1e-3")
+                    help="extra bench override for every bench variant, e.g. link.host_allowance_s=1.6e-3")
     args = ap.parse_args()
     variants = args.variants.split(",")
     unknown = [v for v in variants if v not in VARIANTS]
@@ -104,7 +102,7 @@ def main() -> int:
     jobs = [(v, s, sc, args.tuner, args.bench, tuple(args.sets)) for v in ["reference", *variants] for sc in scenarios
             for s in range(1, args.seeds + 1)]
     ise = {}
-    with Pool(args.workers, initializer=one_kernel_thread) as pool:
+    with Pool(args.workers) as pool:
         for i, (job, value) in enumerate(pool.imap_unordered(_job, jobs), 1):
             ise[job] = value
             print(f"\r{i}/{len(jobs)} runs", end="", file=sys.stderr, flush=True)

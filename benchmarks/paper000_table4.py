@@ -15,8 +15,6 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
-from hil.campaign.runner import one_kernel_thread
-
 PAPER_TABLE4 = {  # mean, std, min, max (paper 000, Table 4)
     "noc": {"catscg": (25.0690, 0.5515, 24.7177, 26.7540), "ode": (25.7099, 0.6303, 24.8184, 26.5760),
             "oga": (25.6657, 0.6827, 24.7470, 26.4691), "opso": (26.1632, 0.4290, 24.8573, 26.9761)},
@@ -44,7 +42,7 @@ def main() -> int:
     jobs = [(a.tuner, c, s, seed) for c in ("noc", "doc") for s in ("catscg", "ode", "oga", "opso")
             for seed in range(1, a.seeds + 1)]
     t0 = time.perf_counter()
-    with ProcessPoolExecutor(a.workers, initializer=one_kernel_thread) as ex:
+    with ProcessPoolExecutor(a.workers) as ex:
         results = list(ex.map(one, jobs, chunksize=4))
     table, p99 = {}, {}
     for c, s, _seed, ise, cp99 in results:

@@ -263,18 +263,10 @@ def load_records(path: Path) -> dict:
     return done
 
 
-def one_kernel_thread() -> None:
-    """A pool worker's numba kernels on one thread: the pool already has a worker per core (the
-    prediction kernel's candidates would otherwise run on every core in every worker)."""
-    import numba
-
-    numba.set_num_threads(1)
-
-
 def make_executor(kind: str, workers: int | None, scheduler: str | None):
     """(executor, closer) for 'local' (processes) or 'dask' (a distributed scheduler at `scheduler`)."""
     if kind == "local":
-        ex = ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1, initializer=one_kernel_thread)
+        ex = ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1)
         return ex, lambda: ex.shutdown(wait=True, cancel_futures=True)
     if kind == "dask":
         try:

@@ -74,7 +74,7 @@ def identification_costs(thetas, ctx, cost, viol):
             viol[i] = 1.0
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True)
 def prediction_costs(gains, ctx, cost, viol):
     """Eq. 20 for each row of gains (m, 2) = [kp, ki]: integral of J_p (eq. 19) over the forward
     window with the identified model (21) and the predictive PI law (22).
@@ -93,25 +93,25 @@ def prediction_costs(gains, ctx, cost, viol):
     th = ctx[PRED_HEADER:PRED_HEADER + 7]
     s = PRED_HEADER + 7
     ref0 = s + 5
-    for i in nb.prange(m):   # candidates in parallel (each its own trajectory: bit-identical to serial)
-        x0, x1, x2, x3, x4 = ctx[s], ctx[s + 1], ctx[s + 2], ctx[s + 3], ctx[s + 4]
-        kp, ki = gains[i, 0], gains[i, 1]
-        c = 0.0
-        v = 0.0
-        for k in range(n):
-            ref = ctx[ref0 + k]
-            err = ref - x1
-            u, dv = constrain(kp * err + ki * x4, u_min, u_max, mode)
-            v += dv
-            d0, d1, d2, d3 = bldc.rates(x0, x1, x2, x3, u, th, pp)
-            x0 += dt * d0
-            x1 += dt * d1
-            x2 += dt * d2
-            x3 += dt * d3
-            x4 += dt * err
-            c += dt * (ref - x1) ** 2
-        cost[i] = c
-        viol[i] = v
+    x = np.empty((m, 5))
+    for i in range(m):
+        for c in range(5):
+            x[i, c] = ctx[s + c]
+        cost[i] = 0.0
+        viol[i] = 0.0
+    for k in range(n):
+        ref = ctx[ref0 + k]
+        for i in range(m):
+            err = ref - x[i, 1]
+            u, dv = constrain(gains[i, 0] * err + gains[i, 1] * x[i, 4], u_min, u_max, mode)
+            viol[i] += dv
+            d0, d1, d2, d3 = bldc.rates(x[i, 0], x[i, 1], x[i, 2], x[i, 3], u, th, pp)
+            x[i, 0] += dt * d0
+            x[i, 1] += dt * d1
+            x[i, 2] += dt * d2
+            x[i, 3] += dt * d3
+            x[i, 4] += dt * err
+            cost[i] += dt * (ref - x[i, 1]) ** 2
     for i in range(m):
         if saturate:
             viol[i] = 0.0
