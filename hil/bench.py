@@ -41,16 +41,23 @@ def reference_profile(scenario: dict):
     return at
 
 
+def modelled_latency_steps(bench: dict) -> int:
+    """Samples from a window's capture to its gains' effect, as the drive models them (0 without
+    link.model_latency)."""
+    link, tuner = bench["link"], bench["run"]["tuner"]
+    if not link["model_latency"]:
+        return 0
+    return answer_latency_steps(link, round(tuner["window_s"] / tuner["dt_s"]) + 1, tuner["dt_s"])
+
+
 def tuner_lead(bench: dict) -> tuple[float, str]:
     """(lead_s, lead_when) of the host's tuner (see Catscg): the modelled answer latency, when
     link.latency_compensation is not "none" and model_latency is on; else (0, "always"), the paper's loop."""
-    link = bench["link"]
-    mode = link.get("latency_compensation", "none")   # .get: logs from before the option
-    if mode == "none" or not link["model_latency"]:
+    mode = bench["link"].get("latency_compensation", "none")   # .get: logs from before the option
+    steps = modelled_latency_steps(bench)
+    if mode == "none" or not steps:
         return 0.0, "always"
-    tuner = bench["run"]["tuner"]
-    n_w = round(tuner["window_s"] / tuner["dt_s"])
-    return answer_latency_steps(link, n_w + 1, tuner["dt_s"]) * tuner["dt_s"], mode
+    return steps * bench["run"]["tuner"]["dt_s"], mode
 
 
 @dataclass
@@ -78,9 +85,7 @@ class Host:
         self.link_cfg = bench["link"]
         self.dt = self.tcfg["dt_s"]
         self.period_steps = round(self.tcfg["period_s"] / self.dt)
-        n_w = round(self.tcfg["window_s"] / self.dt)
-        modelled = self.link_cfg["model_latency"]
-        self.latency_steps = answer_latency_steps(self.link_cfg, n_w + 1, self.dt) if modelled else 0
+        self.latency_steps = modelled_latency_steps(bench)
         lead_s, lead_when = tuner_lead(bench)
         self.tuner = None if self.tcfg["strategy"] == "fixed" else Catscg(run["motor"], self.tcfg, run["seed"],
                                                                              lead_s=lead_s, lead_when=lead_when)
