@@ -447,12 +447,13 @@ def load_bench(path: str | os.PathLike, sets: list[str] | tuple = (), seed: int 
     mode = Choice(*TIME_MODES).check(raw.get("time_mode", "lockstep"), "time_mode", file)
     link = LINK.check(raw.get("link"), "link", file)
     drive = DRIVE_LIMITS.check(raw.get("drive"), "drive", file)
-    if link["quantization"] == "wire" and round(run["tuner"]["window_s"] / run["tuner"]["dt_s"]) + 1 > 11:
+    tuner = run["tuner"]
+    window_samples = round(tuner["window_s"] / tuner["dt_s"]) + 1
+    if link["quantization"] == "wire" and window_samples > 11:
         raise ConfigError(file, "link.quantization", "a wire (classic CAN) window carries at most 11 samples; "
                           "shorten tuner.window_s or use quantization: exact")
     if link["gains_take_effect"] == "at_instant" and link["model_latency"]:
-        tuner = run["tuner"]
-        latency = answer_latency_s(link, round(tuner["window_s"] / tuner["dt_s"]) + 1)
+        latency = answer_latency_s(link, window_samples)
         if latency >= tuner["period_s"]:
             raise ConfigError(file, "link.gains_take_effect",
                               f"at_instant takes each window the answer latency ({latency * 1e3:.3g} ms) before its "
