@@ -159,7 +159,7 @@ class Catscg:
         if self.n_lead and self._needs_lead(ref, x0):
             h = p[:PRED_HEADER]
             th = ident.x
-            if self.lead_when == "transients" and abs(ref[0] - x0[1]) <= TRANSIENT_ERROR_RAD_S:
+            if self.lead_when == "transients" and not _settling(ref, x0):
                 th = th.copy()   # steady before a step: the lead holds the load the drive holds
                 th[self._load_index] = self._steady_load(th, states, h[0])
             x0 = self._lead(th, np.ascontiguousarray(x0), self.gains, np.ascontiguousarray(ref[:self.n_lead]),
@@ -182,7 +182,7 @@ class Catscg:
         """Whether the drive moves during the lead enough for predicting it to pay (see lead_when)."""
         if self.lead_when == "always" or ref.max() != ref.min():
             return True
-        return self.lead_when == "transients" and abs(ref[0] - x0[1]) > TRANSIENT_ERROR_RAD_S
+        return self.lead_when == "transients" and _settling(ref, x0)
 
     def restore(self, state_before: dict, theta_before, gains_before) -> None:
         """Put the tuner's memory back to what it was on entry to a cycle (a Cycle's or a record's
@@ -190,3 +190,8 @@ class Catscg:
         self.state = OptimizerState.restore(state_before)
         self.theta = np.array(theta_before, dtype=np.float64)
         self.gains = np.array(gains_before, dtype=np.float64)
+
+
+def _settling(ref: np.ndarray, x0: np.ndarray) -> bool:
+    """The speed (x0[1], rad/s) still settles: its error to the reference exceeds TRANSIENT_ERROR_RAD_S."""
+    return abs(ref[0] - x0[1]) > TRANSIENT_ERROR_RAD_S
