@@ -1,9 +1,12 @@
 """DE/rand/1/bin with elitist online adaptation: ODE, and CODE with Lozi initialisation (paper 000)."""
 
+import math
+
 import numba as nb
 import numpy as np
 
 from hil.optim.common import best_index, clip, evaluate_all, init_population, prefer
+from hil.optim.problems import evaluate_against
 from hil.optim.rng import randint, uniform
 
 # hyper-parameter vector: NP, Gmax, CR, F, chaotic (1 = CODE)
@@ -32,6 +35,7 @@ def differential_evolution(kind, ctx, lo, hi, elite, hyper, rng, lozi):
     trials = np.empty((n, d))
     tcost = np.empty(n)
     tviol = np.empty(n)
+    rival = np.empty(n)
     for _g in range(gmax):
         for i in range(n):
             r1 = randint(rng, n - 1)
@@ -49,8 +53,11 @@ def differential_evolution(kind, ctx, lo, hi, elite, hyper, rng, lozi):
                     trials[i, j] = clip(pop[r1, j] + f * (pop[r2, j] - pop[r3, j]), lo[j], hi[j])
                 else:
                     trials[i, j] = pop[i, j]
-        # generational selection (Algorithm 1): all offspring of X^G are built, then compared
-        evaluate_all(kind, trials, ctx, tcost, tviol)
+        # generational selection (Algorithm 1): all offspring of X^G are built, then each is
+        # compared with its target; a trial sure to lose to a feasible target stops early
+        for i in range(n):
+            rival[i] = cost[i] if viol[i] == 0.0 else math.inf
+        evaluate_against(kind, trials, ctx, tcost, tviol, rival)
         evals += n
         for i in range(n):
             if prefer(tcost[i], tviol[i], cost[i], viol[i], rng):

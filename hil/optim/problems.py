@@ -64,22 +64,31 @@ def evaluate_scalar(kind, x, ctx):
 
 
 @nb.njit(cache=True)
-def _batched(kind, xs, ctx, cost, viol):
+def _batched(kind, xs, ctx, cost, viol, bound):
     if kind == 10:
         costs.identification_costs(xs, ctx, cost, viol)
     elif kind == 11:
-        costs.prediction_costs(xs, ctx, cost, viol)
+        costs.prediction_costs(xs, ctx, cost, viol, bound)
     elif kind == 12:
         dc_costs.dc_identification_costs(xs, ctx, cost, viol)
     else:
-        dc_costs.dc_prediction_costs(xs, ctx, cost, viol)
+        dc_costs.dc_prediction_costs(xs, ctx, cost, viol, bound)
 
 
 @nb.njit(cache=True)
 def evaluate_batch(kind, xs, ctx, cost, viol):
     """cost[i], viol[i] of each row of xs (m, d) for problem `kind`."""
+    evaluate_against(kind, xs, ctx, cost, viol, np.full(xs.shape[0], math.inf))
+
+
+@nb.njit(cache=True)
+def evaluate_against(kind, xs, ctx, cost, viol, bound):
+    """evaluate_batch for rows that each face one rival: bound[i] is the cost of row i's rival when
+    it is feasible (inf otherwise). The prediction kernels stop a row once it is sure to lose
+    (hil.tuner.costs.sure_to_lose), leaving a partial cost that still loses; a selection by the
+    feasibility rules is the same as with full costs."""
     if 10 <= kind <= 13:
-        _batched(kind, xs, ctx, cost, viol)
+        _batched(kind, xs, ctx, cost, viol, bound)
     else:
         for i in range(xs.shape[0]):
             cost[i], viol[i] = evaluate_scalar(kind, xs[i], ctx)
@@ -92,6 +101,6 @@ def evaluate(kind, x, ctx):
         xs = x.reshape((1, x.shape[0])).copy()
         c = np.empty(1)
         v = np.empty(1)
-        _batched(kind, xs, ctx, c, v)
+        _batched(kind, xs, ctx, c, v, np.full(1, math.inf))
         return c[0], v[0]
     return evaluate_scalar(kind, x, ctx)

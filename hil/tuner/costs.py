@@ -74,13 +74,35 @@ def identification_costs(thetas, ctx, cost, viol):
             viol[i] = 1.0
 
 
+@nb.njit(cache=True, inline="always")
+def sure_to_lose(cost, viol, bound, saturate):
+    """Whether a row whose cost and violation so far are (cost, viol) loses to a feasible rival of
+    cost `bound` (inf: no rival) under the feasibility rules, however its integration ends: both
+    only grow, and a feasible rival beats any infeasible row. Exact: the selection is unchanged."""
+    return cost > bound or (not saturate and viol > 0.0 and bound < math.inf)
+
+
+@nb.njit(cache=True, inline="always")
+def drop_losers(active, n_active, cost, viol, bound, saturate):
+    """Keep in active[:n] the rows not sure_to_lose, in order; returns n."""
+    n = 0
+    for a in range(n_active):
+        i = active[a]
+        if not sure_to_lose(cost[i], viol[i], bound[i], saturate):
+            active[n] = i
+            n += 1
+    return n
+
+
 @nb.njit(cache=True)
-def prediction_costs(gains, ctx, cost, viol):
+def prediction_costs(gains, ctx, cost, viol, bound):
     """Eq. 20 for each row of gains (m, 2) = [kp, ki]: integral of J_p (eq. 19) over the forward
     window with the identified model (21) and the predictive PI law (22).
 
     Context after the header: Theta (7), the initial state (5) of eq. 23 and the reference
-    (n_f values, rad/s). Constraint (24) on u_hat: see PRED_MODES.
+    (n_f values, rad/s). Constraint (24) on u_hat: see PRED_MODES. bound (m,): a row stops once it
+    is sure to lose to a feasible rival of that cost (see sure_to_lose), inf to run it through;
+    its cost and violation are then partial, and still lose.
     """
     m = gains.shape[0]
     pp = ctx[0]
@@ -94,6 +116,8 @@ def prediction_costs(gains, ctx, cost, viol):
     s = PRED_HEADER + 7
     ref0 = s + 5
     x = np.empty((m, 5))
+    active = np.arange(m)
+    n_active = m
     for i in range(m):
         for c in range(5):
             x[i, c] = ctx[s + c]
@@ -101,7 +125,8 @@ def prediction_costs(gains, ctx, cost, viol):
         viol[i] = 0.0
     for k in range(n):
         ref = ctx[ref0 + k]
-        for i in range(m):
+        for a in range(n_active):
+            i = active[a]
             err = ref - x[i, 1]
             u, dv = constrain(gains[i, 0] * err + gains[i, 1] * x[i, 4], u_min, u_max, mode)
             viol[i] += dv
@@ -112,6 +137,9 @@ def prediction_costs(gains, ctx, cost, viol):
             x[i, 3] += dt * d3
             x[i, 4] += dt * err
             cost[i] += dt * (ref - x[i, 1]) ** 2
+        n_active = drop_losers(active, n_active, cost, viol, bound, saturate)
+        if n_active == 0:
+            break
     for i in range(m):
         if saturate:
             viol[i] = 0.0

@@ -10,7 +10,7 @@ import numba as nb
 import numpy as np
 
 from hil.models import dc
-from hil.tuner.costs import ID_HEADER, PRED_HEADER, PRED_SATURATE, constrain
+from hil.tuner.costs import ID_HEADER, PRED_HEADER, PRED_SATURATE, constrain, drop_losers
 
 N_STATE = 3
 N_THETA = 6
@@ -50,8 +50,9 @@ def dc_identification_costs(thetas, ctx, cost, viol):
 
 
 @nb.njit(cache=True)
-def dc_prediction_costs(gains, ctx, cost, viol):
-    """Integral of the squared predicted speed error under PI gains (eqs. 19-25 for DC)."""
+def dc_prediction_costs(gains, ctx, cost, viol, bound):
+    """Integral of the squared predicted speed error under PI gains (eqs. 19-25 for DC); bound as
+    in hil.tuner.costs.prediction_costs."""
     m = gains.shape[0]
     dt = ctx[1]
     n = int(ctx[2])
@@ -59,7 +60,10 @@ def dc_prediction_costs(gains, ctx, cost, viol):
     th = ctx[PRED_HEADER:PRED_HEADER + N_THETA]
     s = PRED_HEADER + N_THETA
     ref0 = s + N_STATE
+    saturate = mode == PRED_SATURATE
     x = np.empty((m, N_STATE))
+    active = np.arange(m)
+    n_active = m
     for i in range(m):
         for c in range(N_STATE):
             x[i, c] = ctx[s + c]
@@ -67,7 +71,8 @@ def dc_prediction_costs(gains, ctx, cost, viol):
         viol[i] = 0.0
     for k in range(n):
         ref = ctx[ref0 + k]
-        for i in range(m):
+        for a in range(n_active):
+            i = active[a]
             err = ref - x[i, 1]
             u, dv = constrain(gains[i, 0] * err + gains[i, 1] * x[i, 2], u_min, u_max, mode)
             viol[i] += dv
@@ -76,8 +81,11 @@ def dc_prediction_costs(gains, ctx, cost, viol):
             x[i, 1] += dt * d1
             x[i, 2] += dt * err
             cost[i] += dt * (ref - x[i, 1]) ** 2
+        n_active = drop_losers(active, n_active, cost, viol, bound, saturate)
+        if n_active == 0:
+            break
     for i in range(m):
-        if mode == PRED_SATURATE:
+        if saturate:
             viol[i] = 0.0
         if not math.isfinite(cost[i]):
             cost[i] = math.inf
