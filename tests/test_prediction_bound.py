@@ -64,3 +64,26 @@ def test_bounded_rows_finish_equal_or_stop_sure_to_lose(kernel, make, mode):
                 assert (c[i], v[i]) == (full_c[i], full_v[i])
     assert stopped > 0, "no row stopped early: the bound is not used"
 
+
+
+def test_batched_prediction_equals_one_candidate_at_a_time_bit_for_bit():
+    """The vectorised kernel (candidates side by side, Theta in registers) against a plain
+    Python loop over bldc.rates for each candidate: the same float operations, the same bits."""
+    ctx = _bldc_ctx("count")
+    pp, dt, n, u_min, u_max = ctx[0], ctx[1], int(ctx[2]), ctx[3], ctx[4]
+    th, x0, ref = ctx[6:13], ctx[13:18], ctx[18:]
+    gains = np.random.default_rng(3).uniform(0.0, 200.0, (9, 2))
+    gains[:4] /= 100.0          # gentle gains: u stays within +-250 V
+    cost, viol = np.empty(9), np.empty(9)
+    prediction_costs(gains, ctx, cost, viol, np.full(9, math.inf))
+    for i, (kp, ki) in enumerate(gains):
+        x, c, v = [float(e) for e in x0], 0.0, 0.0
+        for k in range(n):
+            err = ref[k] - x[1]
+            u = kp * err + ki * x[4]
+            v += u > u_max or u < u_min
+            d = bldc.rates(x[0], x[1], x[2], x[3], u, th, pp)
+            x = [x[0] + dt * d[0], x[1] + dt * d[1], x[2] + dt * d[2], x[3] + dt * d[3], x[4] + dt * err]
+            c += dt * (ref[k] - x[1]) ** 2
+        assert (cost[i], viol[i]) == (c, v), i
+    assert viol.max() > 0 and viol.min() == 0      # both kinds of candidate were checked

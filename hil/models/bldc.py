@@ -17,29 +17,33 @@ PARAM_NAMES = ("b0", "J", "L", "R", "km", "ke", "tau_L")
 THETA_NAMES = ("b0/J", "km/J", "ke/L", "R/L", "1/L", "1/J", "tau_L")
 
 
-# Over one electrical turn from -pi/6, six 60-degree sectors. Phase a's back-EMF shape is flat
-# or a ramp in each (eq. 8) and its switch state is fixed (eq. 4); phases b and c are phase a
-# two and four sectors earlier, at the same position r inside the sector.
-_FLAT = (0.0, 1.0, 1.0, 0.0, -1.0, -1.0)
-_RAMP = (1.0, 0.0, 0.0, -1.0, 0.0, 0.0)
-_ETA = (0.0, 1.0, 1.0, 0.0, -1.0, -1.0)
+# Over one electrical turn from -pi/6, six 60-degree sectors 0..5. Phase a's back-EMF shape is
+# flat or a ramp in each (eq. 8): the ramp r in sector 0, 1 in sectors 1-2, -r in sector 3, -1 in
+# sectors 4-5; its switch state (eq. 4) is the flat level (0 on the ramps). Phases b and c are
+# phase a two and four sectors earlier, at the same position r inside the sector. Sectors are
+# floats and levels selections, not table lookups, so batched kernels over candidates vectorise.
 _PER_SECTOR = 3.0 / math.pi
 _THIRD = 1.0 / 3.0
 
 
 @nb.njit(cache=True, inline="always")
 def sector(theta):
-    """(sector 0..5, ramp value 6r/pi - 1 in [-1, 1)) of an angle (rad), sector 0 at [-pi/6, pi/6)."""
+    """(sector 0.0..5.0, ramp value 6r/pi - 1 in [-1, 1)) of an angle (rad), sector 0 at [-pi/6, pi/6)."""
     q = (theta + PI_6) * _PER_SECTOR
     f = math.floor(q)
-    s = int(f - 6.0 * math.floor(f * (1.0 / 6.0)))
-    return s, 2.0 * (q - f) - 1.0
+    return f - 6.0 * math.floor(f * (1.0 / 6.0)), 2.0 * (q - f) - 1.0
+
+
+@nb.njit(cache=True, inline="always")
+def _level(s):
+    """Flat level of phase a in sector s (0.0..5.0): 1, -1, or 0 on the ramp sectors 0 and 3."""
+    return 1.0 if (s == 1.0) | (s == 2.0) else (-1.0 if s >= 4.0 else 0.0)
 
 
 @nb.njit(cache=True, inline="always")
 def _phase(s, ramp):
     """(e_bar, eta_bar) of a phase in sector s."""
-    return _FLAT[s] + _RAMP[s] * ramp, _ETA[s]
+    return (ramp if s == 0.0 else (-ramp if s == 3.0 else _level(s))), _level(s)
 
 
 @nb.njit(cache=True)
@@ -53,15 +57,15 @@ def back_emf_shape(theta):
 def commutation(theta):
     """Inverter commutation function eta_bar(theta) of eq. 4: 0 (off), +1 or -1."""
     s, _ = sector(theta)
-    return _ETA[s]
+    return _level(s)
 
 
 @nb.njit(cache=True, inline="always")
 def _three_phases(theta):
     s, ramp = sector(theta)
     ea, na = _phase(s, ramp)
-    eb, nb_ = _phase((s + 4) % 6, ramp)
-    ec, nc = _phase((s + 2) % 6, ramp)
+    eb, nb_ = _phase(s + 4.0 if s < 2.0 else s - 2.0, ramp)     # sector (s + 4) mod 6
+    ec, nc = _phase(s + 2.0 if s < 4.0 else s - 4.0, ramp)      # sector (s + 2) mod 6
     return ea, eb, ec, na, nb_, nc
 
 
@@ -75,6 +79,13 @@ def line_voltages(theta, u):
 @nb.njit(cache=True, inline="always")
 def rates(theta, w, ia, ib, u, th, pole_pairs):
     """Time derivatives (dtheta, dw, dia, dib) of eq. 13 for input u (V) and parameters `th`."""
+    return rates_of(theta, w, ia, ib, u, th[0], th[1], th[2], th[3], th[4], th[5] * th[6], pole_pairs)
+
+
+@nb.njit(cache=True, inline="always")
+def rates_of(theta, w, ia, ib, u, b0_j, km_j, ke_l, r_l, inv_l, load_j, pole_pairs):
+    """rates with Theta as scalars (load_j = Theta_6 Theta_7 = tau_L / J), for loops that hold
+    them in registers."""
     ea, eb, ec, na, nb_, nc = _three_phases(theta)
     vab = 0.5 * u * (na - nb_)
     vbc = 0.5 * u * (nb_ - nc)
@@ -83,9 +94,9 @@ def rates(theta, w, ia, ib, u, th, pole_pairs):
     c_ = ea - ec
     d_ = eb - ec
     dtheta = pole_pairs * w
-    dw = -th[0] * w + th[1] * (c_ * ia + d_ * ib) - th[5] * th[6]
-    dia = _THIRD * (a_ * th[2] * w + th[4] * (2.0 * vab + vbc)) - th[3] * ia
-    dib = _THIRD * (b_ * th[2] * w + th[4] * (vbc - vab)) - th[3] * ib
+    dw = -b0_j * w + km_j * (c_ * ia + d_ * ib) - load_j
+    dia = _THIRD * (a_ * ke_l * w + inv_l * (2.0 * vab + vbc)) - r_l * ia
+    dib = _THIRD * (b_ * ke_l * w + inv_l * (vbc - vab)) - r_l * ib
     return dtheta, dw, dia, dib
 
 

@@ -38,7 +38,6 @@ def identification_costs(thetas, ctx, cost, viol):
     Window of n_w steps: states (n_w+1, 5) measured [theta, w, ia, ib, integral] and the
     voltage u_k (V) applied over each step. Backward: from the last sample (final condition 17)
     in reverse time (the paper's backward integration); forward: from the first sample.
-    Candidates advance side by side, step by step, so their independent chains overlap in the CPU.
     """
     m = thetas.shape[0]
     pp = ctx[0]
@@ -49,25 +48,31 @@ def identification_costs(thetas, ctx, cost, viol):
     u0 = s0 + 5 * (n + 1)
     sign = -dt if backward else dt
     r = s0 + 5 * n if backward else s0
-    x = np.empty((m, 4))
-    for i in range(m):
-        for c in range(4):
-            x[i, c] = ctx[r + c]
-        cost[i] = 0.0
+    # one contiguous array per quantity, candidates side by side (the loop over them vectorises)
+    t = np.ascontiguousarray(thetas.T)
+    b0_j, km_j, ke_l, r_l, inv_l = t[0], t[1], t[2], t[3], t[4]
+    load_j = t[5] * t[6]
+    th = np.full(m, ctx[r])
+    w = np.full(m, ctx[r + 1])
+    ia = np.full(m, ctx[r + 2])
+    ib = np.full(m, ctx[r + 3])
+    c = np.zeros(m)
     for j in range(n):
         k = n - 1 - j if backward else j
         u = ctx[u0 + k]
         r = s0 + 5 * (k if backward else k + 1)
         a0, a1, a2, a3 = ctx[r], ctx[r + 1], ctx[r + 2], ctx[r + 3]
         for i in range(m):
-            d0, d1, d2, d3 = bldc.rates(x[i, 0], x[i, 1], x[i, 2], x[i, 3], u, thetas[i], pp)
-            x[i, 0] += sign * d0
-            x[i, 1] += sign * d1
-            x[i, 2] += sign * d2
-            x[i, 3] += sign * d3
-            cost[i] += dt * ((a0 - x[i, 0]) ** 2 + (a1 - x[i, 1]) ** 2 + (a2 - x[i, 2]) ** 2 + (a3 - x[i, 3]) ** 2)
+            d0, d1, d2, d3 = bldc.rates_of(th[i], w[i], ia[i], ib[i], u, b0_j[i], km_j[i], ke_l[i], r_l[i],
+                                           inv_l[i], load_j[i], pp)
+            th[i] += sign * d0
+            w[i] += sign * d1
+            ia[i] += sign * d2
+            ib[i] += sign * d3
+            c[i] += dt * ((a0 - th[i]) ** 2 + (a1 - w[i]) ** 2 + (a2 - ia[i]) ** 2 + (a3 - ib[i]) ** 2)
     for i in range(m):
-        if math.isfinite(cost[i]):
+        if math.isfinite(c[i]):
+            cost[i] = c[i]
             viol[i] = 0.0
         else:
             cost[i] = math.inf
@@ -95,6 +100,24 @@ def drop_losers(active, n_active, cost, viol, bound, saturate):
 
 
 @nb.njit(cache=True)
+def _retire_losers(live, th, w, ia, ib, x5, kp, ki, c, v, b, row, cost, viol, saturate):
+    """Write out the live candidates sure_to_lose (their partial cost and violation, at their
+    row) and pack the others to the front of every per-candidate array, in order; returns the
+    number still live (see prediction_costs)."""
+    n = 0
+    for a in range(live):
+        if sure_to_lose(c[a], v[a], b[a], saturate):
+            cost[row[a]] = c[a]
+            viol[row[a]] = v[a]
+            continue
+        if n != a:
+            th[n], w[n], ia[n], ib[n], x5[n] = th[a], w[a], ia[a], ib[a], x5[a]
+            kp[n], ki[n], c[n], v[n], b[n], row[n] = kp[a], ki[a], c[a], v[a], b[a], row[a]
+        n += 1
+    return n
+
+
+@nb.njit(cache=True)
 def prediction_costs(gains, ctx, cost, viol, bound):
     """Eq. 20 for each row of gains (m, 2) = [kp, ki]: integral of J_p (eq. 19) over the forward
     window with the identified model (21) and the predictive PI law (22).
@@ -102,7 +125,8 @@ def prediction_costs(gains, ctx, cost, viol, bound):
     Context after the header: Theta (7), the initial state (5) of eq. 23 and the reference
     (n_f values, rad/s). Constraint (24) on u_hat: see PRED_MODES. bound (m,): a row stops once it
     is sure to lose to a feasible rival of that cost (see sure_to_lose), inf to run it through;
-    its cost and violation are then partial, and still lose.
+    its cost and violation are then partial, and still lose. The candidates are stepped side by
+    side, one array per quantity (the loop over candidates vectorises); stopped ones leave it.
     """
     m = gains.shape[0]
     pp = ctx[0]
@@ -112,34 +136,44 @@ def prediction_costs(gains, ctx, cost, viol, bound):
     u_max = ctx[4]
     mode = ctx[5]
     saturate = mode == PRED_SATURATE
-    th = ctx[PRED_HEADER:PRED_HEADER + 7]
+    t = ctx[PRED_HEADER:PRED_HEADER + 7]
+    b0_j, km_j, ke_l, r_l, inv_l, load_j = t[0], t[1], t[2], t[3], t[4], t[5] * t[6]
     s = PRED_HEADER + 7
     ref0 = s + 5
-    x = np.empty((m, 5))
-    active = np.arange(m)
-    n_active = m
-    for i in range(m):
-        for c in range(5):
-            x[i, c] = ctx[s + c]
-        cost[i] = 0.0
-        viol[i] = 0.0
+    th = np.full(m, ctx[s])
+    w = np.full(m, ctx[s + 1])
+    ia = np.full(m, ctx[s + 2])
+    ib = np.full(m, ctx[s + 3])
+    x5 = np.full(m, ctx[s + 4])
+    kp = gains[:, 0].copy()
+    ki = gains[:, 1].copy()
+    c = np.zeros(m)
+    v = np.zeros(m)
+    b = bound.copy()
+    row = np.arange(m)
+    live = m
     for k in range(n):
         ref = ctx[ref0 + k]
-        for a in range(n_active):
-            i = active[a]
-            err = ref - x[i, 1]
-            u, dv = constrain(gains[i, 0] * err + gains[i, 1] * x[i, 4], u_min, u_max, mode)
-            viol[i] += dv
-            d0, d1, d2, d3 = bldc.rates(x[i, 0], x[i, 1], x[i, 2], x[i, 3], u, th, pp)
-            x[i, 0] += dt * d0
-            x[i, 1] += dt * d1
-            x[i, 2] += dt * d2
-            x[i, 3] += dt * d3
-            x[i, 4] += dt * err
-            cost[i] += dt * (ref - x[i, 1]) ** 2
-        n_active = drop_losers(active, n_active, cost, viol, bound, saturate)
-        if n_active == 0:
+        for a in range(live):
+            err = ref - w[a]
+            u, dv = constrain(kp[a] * err + ki[a] * x5[a], u_min, u_max, mode)
+            v[a] += dv
+            d0, d1, d2, d3 = bldc.rates_of(th[a], w[a], ia[a], ib[a], u, b0_j, km_j, ke_l, r_l, inv_l, load_j, pp)
+            th[a] += dt * d0
+            w[a] += dt * d1
+            ia[a] += dt * d2
+            ib[a] += dt * d3
+            x5[a] += dt * err
+            c[a] += dt * (ref - w[a]) ** 2
+        for a in range(live):
+            if sure_to_lose(c[a], v[a], b[a], saturate):
+                live = _retire_losers(live, th, w, ia, ib, x5, kp, ki, c, v, b, row, cost, viol, saturate)
+                break
+        if live == 0:
             break
+    for a in range(live):
+        cost[row[a]] = c[a]
+        viol[row[a]] = v[a]
     for i in range(m):
         if saturate:
             viol[i] = 0.0
