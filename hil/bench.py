@@ -41,6 +41,18 @@ def reference_profile(scenario: dict):
     return at
 
 
+def cpu_steal_s() -> float | None:
+    """CPU time (s, all CPUs) that the hypervisor gave to other guests since boot: the steal column
+    of Linux's /proc/stat. None where there is no such file. A real-time run on a virtual machine
+    can miss deadlines when it is stolen from, whatever the bench does."""
+    try:
+        with open("/proc/stat") as f:
+            fields = f.readline().split()
+        return int(fields[8]) / 100.0     # USER_HZ, 100 on Linux
+    except (OSError, IndexError, ValueError):
+        return None
+
+
 def modelled_latency_steps(bench: dict) -> int:
     """Samples from a window's capture to its gains' effect, as the drive models them (0 without
     link.model_latency)."""
@@ -98,6 +110,7 @@ class Host:
         self.result = HostResult()
         self.gains_seq = 0
         self.t_start = None
+        self.steal_start: float | None = None
 
     def attach(self) -> P.Frame:
         """Wait for the drive's heartbeat (attach_timeout_s)."""
@@ -111,6 +124,7 @@ class Host:
         self.link.start_heartbeat(self.link_cfg["host_heartbeat_period_s"])
         self.link.send("Set_Axis_State", {"Axis_Requested_State": P.CLOSED_LOOP})
         self.t_start = time.perf_counter()
+        self.steal_start = cpu_steal_s()
 
     def run(self, stop: threading.Event | None = None, require_windows_s: float | None = None) -> HostResult:
         """Serve the drive until its scenario ends (or `stop` is set). Raises DriveLost, NotABenchDrive."""
@@ -225,7 +239,15 @@ class Host:
             "time_mode": self.bench["time_mode"],
             "quantization": self.link_cfg["quantization"],
             "done": res.done,
+            "cpu_steal_ms": self._steal_ms(),
         }
+
+    def _steal_ms(self) -> float | None:
+        """CPU time (ms) stolen from this machine by its hypervisor during the run (cpu_steal_s)."""
+        now = cpu_steal_s()
+        if now is None or self.steal_start is None:
+            return None
+        return round(1e3 * (now - self.steal_start), 1)
 
 
 def capture_step(bench: dict, bus: can.BusABC, voltage: float) -> dict:

@@ -140,13 +140,22 @@ def _realtime_ok(out: dict) -> bool:
     return out["deadline_misses"] == 0 and out["unacked"] == 0 and out["frames"]["lost"] == 0
 
 
+REALTIME_ATTEMPTS = 3
+
+
 def test_realtime_doc_meets_its_deadlines(netns):
-    out = _bench(netns, REALTIME)
-    if not _realtime_ok(out):
-        # real time on a shared machine: one more attempt when another process stole the CPU;
-        # a bench that misses its deadlines misses them twice
-        first, out = out, _bench(netns, REALTIME)
-        assert _realtime_ok(out), f"deadline misses / lost frames in two real-time runs: {first} / {out}"
+    # Real time on a shared virtual machine: a run that the hypervisor steals milliseconds from
+    # (cpu_steal_ms: 0.2-1.2 s in a 6 s run, seen here) can miss a deadline whatever the bench does,
+    # so a run may be repeated; a bench that misses its deadlines by itself misses them every time.
+    tries = []
+    for _ in range(REALTIME_ATTEMPTS):
+        out = _bench(netns, REALTIME)
+        tries.append({k: out[k] for k in ("deadline_misses", "unacked", "late_effects", "cycle_us", "cpu_steal_ms")}
+                     | {"lost": out["frames"]["lost"]})
+        if _realtime_ok(out):
+            break
+    else:
+        pytest.fail(f"deadline misses / lost frames in {REALTIME_ATTEMPTS} real-time runs: {tries}")
     assert out["time_mode"] == "realtime" and out["done"]
     # 600 tuning periods, each window answered; a window with a clipped value is answered
     # "keep the gains" rather than tuned on (DOC's current spikes at reference steps can clip)

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from firmware_sim.drive import Drive
-from hil.bench import Host
+from hil.bench import Host, cpu_steal_s
 from hil.cli import main
 from hil.config import load_bench
 from hil.protocol import codec as P
@@ -63,7 +63,8 @@ def test_repeated_runs_give_identical_ise(capsys):
 def test_wire_with_latency_report(capsys):
     out = _bench_cli(capsys)
     for key in ("ise", "ise_wire_f32", "wall_s", "sim_s", "cycles", "windows", "deadline_misses", "unacked",
-                "clipped_windows", "frames", "bus_load_pct", "cycle_us", "time_mode", "quantization", "done"):
+                "clipped_windows", "frames", "bus_load_pct", "cycle_us", "time_mode", "quantization", "done",
+                "cpu_steal_ms"):
         assert key in out, key
     assert set(out["frames"]) == {"tx", "rx", "rejected", "lost"}
     assert set(out["cycle_us"]) >= {"p50", "p99", "max"}
@@ -75,6 +76,18 @@ def test_wire_with_latency_report(capsys):
     assert out["frames"]["tx"] == 3 * 600 + 1
     assert math.isfinite(out["ise"]) and out["ise"] > 0
     assert 0 < out["bus_load_pct"] <= 50.0
+    assert out["cpu_steal_ms"] is None or 0 <= out["cpu_steal_ms"] <= 1e3 * 2 * out["wall_s"] + 10
+
+
+def test_cpu_steal_is_the_steal_column_of_proc_stat():
+    def column() -> float:
+        return int(Path("/proc/stat").read_text().split("\n")[0].split()[8]) / 100.0
+    if not Path("/proc/stat").exists():
+        assert cpu_steal_s() is None
+        return
+    before = column()
+    now = cpu_steal_s()
+    assert before <= now <= column()
 
 
 # ------------------------------------------------------------------------------------------ watchdog

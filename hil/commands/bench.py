@@ -8,7 +8,8 @@ Examples:
 
 The JSON has ise (the drive's ground-truth metrics), wall_s, sim_s, cycles, deadline_misses,
 late_effects (gains that took effect after their modelled arrival: real time only), frames (tx,
-rx, rejected, lost), bus_load_pct (worst-case stuffing) and cycle_us (p50, p99, max).
+rx, rejected, lost), bus_load_pct (worst-case stuffing), cycle_us (p50, p99, max) and cpu_steal_ms
+(CPU time the hypervisor took from this machine during the run; null off Linux).
 Exit 0 when the scenario completed; 1 when the drive is lost; 2 on a bad config.
 """
 
