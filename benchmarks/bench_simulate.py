@@ -1,6 +1,6 @@
 """Speed of `hil simulate`: a warm 3 s CATSCG run, its tuning cycles, and the numba compile cost.
 
-    python benchmarks/bench_simulate.py [--repeats 5] [--condition noc] [--no-cold]
+    python benchmarks/bench_simulate.py [--repeats 5] [--condition noc] [--tuner catscg] [--no-cold]
 
 Prints one JSON object:
 - warm: wall time (s) of a 3 s BLDC run with CATSCG (600 tuning cycles) once the kernels are
@@ -33,7 +33,7 @@ t0 = time.perf_counter()
 from hil.config import build_run
 from hil.simulate import run_closed_loop
 t1 = time.perf_counter()
-cfg = build_run(scenario=sys.argv[1], seed=1)
+cfg = build_run(scenario=sys.argv[1], seed=1, tuner=sys.argv[2])
 walls = []
 for _ in range(2):
     t = time.perf_counter()
@@ -43,10 +43,10 @@ print(json.dumps({"import_s": t1 - t0, "first_run_s": walls[0], "second_run_s": 
 """
 
 
-def _child(scenario: str, cache_dir: str) -> dict:
+def _child(scenario: str, tuner: str, cache_dir: str) -> dict:
     env = {**os.environ, "NUMBA_CACHE_DIR": cache_dir}
     t = time.perf_counter()
-    res = subprocess.run([sys.executable, "-c", CHILD, scenario], capture_output=True, text=True, env=env,
+    res = subprocess.run([sys.executable, "-c", CHILD, scenario, tuner], capture_output=True, text=True, env=env,
                          timeout=900)
     total = time.perf_counter() - t
     if res.returncode != 0:
@@ -67,26 +67,29 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--condition", default="noc", help="scenario name (noc, doc)")
+    ap.add_argument("--tuner", default="catscg",
+                    help="tuner config name (catscg, catscg-period-horizon); the goals are catscg's")
     ap.add_argument("--no-cold", action="store_true", help="skip the cold-start child processes")
     a = ap.parse_args()
 
     from hil.config import build_run
     from hil.simulate import run_closed_loop
 
-    cfg = build_run(scenario=a.condition, seed=1)
+    cfg = build_run(scenario=a.condition, seed=1, tuner=a.tuner)
     t = time.perf_counter()
     first = run_closed_loop(cfg)          # loads (or compiles) every kernel
     first_s = time.perf_counter() - t
-    walls, cycle_us, ises = [], [], []
+    walls, cycle_us, id_us, ises = [], [], [], []
     for _ in range(a.repeats):
         t = time.perf_counter()
         r = run_closed_loop(cfg)
         walls.append(time.perf_counter() - t)
         cycle_us.extend(c.total_us for c in r.cycles)
+        id_us.extend(c.id_us for c in r.cycles)
         ises.append(r.ise)
     out = {
         "benchmark": "simulate",
-        "scenario": f"bldc {a.condition} catscg seed 1, 3 s",
+        "scenario": f"bldc {a.condition} {a.tuner} seed 1, 3 s",
         "cycles_per_run": len(first.cycles),
         "deterministic": len(set(ises)) == 1 and ises[0] == first.ise,
         "in_process_first_run_s": first_s,
@@ -94,12 +97,13 @@ def main() -> int:
                  "max_s": max(walls), "runs_s": walls, "goal_s": GOAL_WARM_S,
                  "meets_goal": statistics.median(walls) <= GOAL_WARM_S},
         "cycle_us": {"n": len(cycle_us), "p50": _pct(cycle_us, 50), "p99": _pct(cycle_us, 99),
-                     "max": max(cycle_us), "goal_p99": GOAL_P99_US, "meets_goal": _pct(cycle_us, 99) <= GOAL_P99_US},
+                     "max": max(cycle_us), "identification_p50": _pct(id_us, 50),
+                     "goal_p99": GOAL_P99_US, "meets_goal": _pct(cycle_us, 99) <= GOAL_P99_US},
     }
     if not a.no_cold:
         with tempfile.TemporaryDirectory(prefix="hil-numba-cold-") as d:
-            cold = _child(a.condition, d)
-            cached = _child(a.condition, d)
+            cold = _child(a.condition, a.tuner, d)
+            cached = _child(a.condition, a.tuner, d)
         out["cold"] = {
             "fresh_cache": cold,
             "filled_cache": cached,

@@ -79,7 +79,10 @@ def test_bench_end_to_end_over_vcan0():
         r = subprocess.run([str(BIN / "hil"), "bench", "--config", CONFIG, "--json",
                             *_sets([*SHORT, "link.attach_timeout_s=300"])],
                            cwd=ROOT, capture_output=True, text=True, timeout=TIMEOUT)
-        assert r.returncode == 0, r.stderr
+        if r.returncode != 0:
+            drive.kill()
+            _d_out, d_err = drive.communicate()
+            pytest.fail(f"hil bench exited {r.returncode}: {r.stderr}\ndrive's log:\n{d_err[-4000:]}")
         out = _json(r.stdout)
         d_out, d_err = drive.communicate(timeout=TIMEOUT)
     finally:

@@ -87,18 +87,6 @@ def sure_to_lose(cost, viol, bound, saturate):
     return cost > bound or (not saturate and viol > 0.0 and bound < math.inf)
 
 
-@nb.njit(cache=True, inline="always")
-def drop_losers(active, n_active, cost, viol, bound, saturate):
-    """Keep in active[:n] the rows not sure_to_lose, in order; returns n."""
-    n = 0
-    for a in range(n_active):
-        i = active[a]
-        if not sure_to_lose(cost[i], viol[i], bound[i], saturate):
-            active[n] = i
-            n += 1
-    return n
-
-
 @nb.njit(cache=True)
 def _retire_losers(live, th, w, ia, ib, x5, kp, ki, c, v, b, row, cost, viol, saturate):
     """Write out the live candidates sure_to_lose (their partial cost and violation, at their

@@ -10,7 +10,7 @@ import numba as nb
 import numpy as np
 
 from hil.models import dc
-from hil.tuner.costs import ID_HEADER, PRED_HEADER, PRED_SATURATE, constrain, drop_losers
+from hil.tuner.costs import ID_HEADER, PRED_HEADER, PRED_SATURATE, constrain, sure_to_lose
 
 N_STATE = 3
 N_THETA = 6
@@ -47,6 +47,19 @@ def dc_identification_costs(thetas, ctx, cost, viol):
         if not math.isfinite(cost[i]):
             cost[i] = math.inf
             viol[i] = 1.0
+
+
+@nb.njit(cache=True, inline="always")
+def drop_losers(active, n_active, cost, viol, bound, saturate):
+    """Keep in active[:n] the rows not sure_to_lose, in order; returns n. (The DC kernel keeps its
+    rows in place and steps the active ones through this index list.)"""
+    n = 0
+    for a in range(n_active):
+        i = active[a]
+        if not sure_to_lose(cost[i], viol[i], bound[i], saturate):
+            active[n] = i
+            n += 1
+    return n
 
 
 @nb.njit(cache=True)
