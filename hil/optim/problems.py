@@ -2,7 +2,8 @@
 
 numba cannot cache a kernel that takes another jitted function as an argument, so objectives
 are named by an integer `kind` and carry their data in one packed float64 context array; every
-optimiser kernel calls `evaluate_batch(kind, xs, ctx, cost, viol)` and stays cacheable.
+optimiser kernel calls `evaluate_batch(kind, xs, ctx, cost, viol)` (DE's trials, each against
+its target: `evaluate_against`) and stays cacheable.
 
 Add a problem by giving it a kind in KINDS and a branch in `evaluate_scalar` (one candidate at a
 time) or, for costs that integrate a model, a batched kernel called from `evaluate_batch` and
