@@ -31,12 +31,12 @@ demo: $(STAMP)
 # for a generic CPU here (10 s) and reused in the VM instead of recompiled there at 1/15 the speed.
 VCAN_VM := $(shell root=$$(git rev-parse --show-toplevel 2>/dev/null || pwd); \
 	vm="$$root/../shared/tools/vcan-vm/run-in-vcan-vm.sh"; [ -x "$$vm" ] && realpath "$$vm")
-SOCKETCAN_TESTS := $(BIN)/python -m pytest -m socketcan -q tests/test_socketcan.py
+SOCKETCAN_TESTS := $(BIN)/python -m pytest -m socketcan -q -rs tests/test_socketcan.py
 
 test: $(STAMP)
 	$(BIN)/ruff check .
-	@start=$$(date +%s); $(BIN)/python -m pytest -q; rc=$$?; \
-	  echo "make test: pytest -q took $$(( $$(date +%s) - start )) s"; exit $$rc
+	@start=$$(date +%s); $(BIN)/python -m pytest -q -rs; rc=$$?; \
+	  echo "make test: pytest -q -rs took $$(( $$(date +%s) - start )) s"; exit $$rc
 	@start=$$(date +%s); \
 	if [ -e /sys/class/net/vcan0 ]; then \
 	  echo "make test: socketcan tests on this machine's vcan0"; $(SOCKETCAN_TESTS); rc=$$?; \

@@ -76,6 +76,8 @@ class Drive:
         self.counters = {"rx": 0, "tx": 0, "rejected": 0, "unknown": 0, "ignored": 0, "acks": 0,
                          "deadline_misses": 0, "windows": 0}
         self.fallback_step: int | None = None
+        self.lag_s = 0.0     # real time: how far simulated time has fallen behind the wall clock (s)
+        self.fallback_lag_s: float | None = None   # lag_s when the drive entered fallback
         self.ise_at_fallback = 0.0
 
     # ------------------------------------------------------------------ timing model
@@ -294,6 +296,7 @@ class Drive:
         if not self.fallback:
             self.fallback = True
             self.fallback_step = self.runner.k
+            self.fallback_lag_s = self.lag_s
             self.ise_at_fallback = self.runner.ise
             self.axis_error |= P.ERROR_WATCHDOG_TIMER_EXPIRED
             self.pending = None
@@ -453,6 +456,7 @@ class Drive:
                 # samples keep standing for wall time (a host answer is never "late" by our lag)
                 overruns += 1
                 max_lag = max(max_lag, -delay)
+                self.lag_s -= delay
                 t0 -= delay
         self.counters["overruns"] = overruns
         self.counters["max_lag_ms"] = round(max_lag * 1e3, 3)
@@ -470,5 +474,6 @@ class Drive:
             after = math.sqrt((r.ise - self.ise_at_fallback) / ((r.k - self.fallback_step) * self.dt))
         return {"started": started, "ise": r.ise, "samples": r.k, "sim_s": round(r.k * self.dt, 9),
                 "wall_s": wall_s, "fallback": self.fallback, "fallback_step": self.fallback_step,
-                "rms_error_after_fallback": after,
+                "rms_error_after_fallback": after, "lag_ms": round(self.lag_s * 1e3, 3),
+                "fallback_lag_ms": None if self.fallback_lag_s is None else round(self.fallback_lag_s * 1e3, 3),
                 "latency_steps": self.latency_steps, "final_gains": r.gains.tolist(), **self.counters}

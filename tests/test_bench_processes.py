@@ -205,9 +205,12 @@ def test_host_killed_mid_run_drive_falls_back_and_keeps_regulating(netns, tmp_pa
     # fallback within the watchdog timeout of the kill: on the wall clock (the drive's log) ...
     t_fb = _log_time(_wait_for_line(log, "watchdog: no host frame"))
     assert WATCHDOG_S - 0.03 <= t_fb - t_kill <= WATCHDOG_S + 0.1, (t_fb - t_kill)
-    # ... and in simulated time, which real time paces to the wall clock from the start
-    k_kill = (t_kill - t_start) / DT
-    assert k_kill - 0.03 / DT <= s["fallback_step"] <= k_kill + (WATCHDOG_S + 0.1) / DT, (s["fallback_step"], k_kill)
+    # ... and in simulated time, which real time paces to the wall clock from the start, less what
+    # the drive had fallen behind it by then (fallback_lag_ms: when late it shifts its schedule
+    # instead of sprinting; 0.12 s by 1 s into a run, seen in CI on a VM that stops processes)
+    k_kill = (t_kill - t_start - s["fallback_lag_ms"] / 1e3) / DT
+    assert k_kill - 0.03 / DT <= s["fallback_step"] <= k_kill + (WATCHDOG_S + 0.1) / DT, \
+        (s["fallback_step"], k_kill, s["fallback_lag_ms"])
     # still regulating on the held gains over the ~1.8 s left of DOC (load 1 N m until 2.5 s, noise,
     # drift, the reference step 100 -> 125 rad/s at 2 s): a working PI loop stays within a few rad/s,
     # a drive that had stopped would be off by ~100 rad/s
