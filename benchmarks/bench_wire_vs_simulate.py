@@ -9,7 +9,7 @@ for the first 50 us only): how far single seeds move when nothing but the optimi
 
   python benchmarks/bench_wire_vs_simulate.py                   # seeds 1..30, NOC and DOC, ~6 min
   python benchmarks/bench_wire_vs_simulate.py --seeds 100 --variants default \\
-      --bench configs/bench/lockstep-virtual-horizon.yaml      # the tuner's realistic latency, ~7 min
+      --bench configs/bench/lockstep-virtual-horizon.yaml      # the tuner's realistic latency, ~3 min
 
 Prints one JSON object: per scenario the reference mean ISE and, per variant, the mean ISE, the
 difference of the means (%), the single-seed differences (%): smallest, largest, mean and its
@@ -92,7 +92,7 @@ def main() -> int:
     ap.add_argument("--bench", default=BENCH, help=f"bench config (default {BENCH}; "
                     "configs/bench/lockstep-virtual-horizon.yaml: this tuner's realistic host allowance)")
     ap.add_argument("--set", dest="sets", action="append", default=[], metavar="PATH=VALUE",
-                    help="extra bench override for every bench variant, e.g. link.host_allowance_s=1.6e-3")
+                    help="extra bench override for every bench variant, e.g. link.host_allowance_s=1.2e-3")
     args = ap.parse_args()
     variants = args.variants.split(",")
     unknown = [v for v in variants if v not in VARIANTS]
