@@ -36,8 +36,9 @@ def stalls(seconds: float = 3.0, processes: int = 2, over_ms: float = 3.0) -> di
     """Gaps seen by `processes` busy loops running together for `seconds` (see module doc)."""
     from hil.bench import cpu_steal_s
 
-    q = mp.get_context("spawn").Queue()
-    procs = [mp.get_context("spawn").Process(target=_probe, args=(seconds, over_ms, q)) for _ in range(processes)]
+    ctx = mp.get_context("spawn")
+    q = ctx.Queue()
+    procs = [ctx.Process(target=_probe, args=(seconds, over_ms, q)) for _ in range(processes)]
     steal0 = cpu_steal_s()
     for p in procs:
         p.start()
