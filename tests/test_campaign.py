@@ -95,7 +95,7 @@ def test_resume_after_sigkill(reference, tmp_path):
 
 
 def test_dask_local_cluster_matches_local_pool(reference, tmp_path):
-    distributed = pytest.importorskip("distributed")
+    import distributed  # dask[distributed] is in the dev extra: this runs, never skips
     ref, ref_out = reference
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cl:
         s = run_campaign(load_campaign(str(QUICK)), tmp_path, executor="dask", scheduler=cl.scheduler_address,

@@ -162,7 +162,7 @@ def test_sa_fails_on_schwefel_like_the_paper():
 
 @pytest.mark.parametrize("name", ["F1", "F2", "F6"])
 def test_ga_at_least_as_good_as_pygad(name):
-    pygad = pytest.importorskip("pygad")
+    import pygad  # in the dev extra: the peer comparison runs, never skips
     b = B.get(name)
     lo, hi = b.bounds(2)
     tol = 1e-2 * max(1.0, abs(b.f_star(2)))

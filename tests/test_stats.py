@@ -99,7 +99,7 @@ def test_friedman_ranks_agree_with_scipy(shape):
 def test_holm_hand_case_and_statsmodels():
     assert S.holm([0.01, 0.04, 0.03]) == pytest.approx([0.03, 0.06, 0.06])
     assert S.holm([0.5, 0.9]) == pytest.approx([1.0, 1.0])
-    sm = pytest.importorskip("statsmodels.stats.multitest")
+    from statsmodels.stats import multitest as sm  # in the dev extra: a cross-check that runs, never skips
     rng = np.random.default_rng(3)
     for _ in range(20):
         p = rng.uniform(0, 0.2, 6) ** 2
