@@ -1,4 +1,7 @@
-"""Encode and decode the bench's CAN frames through cantools and drive.dbc.
+"""Encode and decode the bench's CAN frames, as drive.dbc defines them.
+
+cantools loads the DBC; the frames are packed by hil.protocol.packers, built from it once (the
+hot path never pays cantools' per-call cost; cantools is the packers' test oracle).
 
 11-bit ids are node_id << 5 | command (ODrive CAN Simple); the DBC holds node 0's ids. The
 emulator-only Exact_* messages use 29-bit ids with the same low 11 bits. A frame that fails any
@@ -15,6 +18,8 @@ from pathlib import Path
 import can
 import cantools
 import numpy as np
+
+from hil.protocol.packers import MessagePacker, PackError
 
 DBC_PATH = Path(__file__).with_name("drive.dbc")
 NODE_SHIFT = 5
@@ -55,7 +60,7 @@ class Frame:
 
     @property
     def sender(self) -> str:
-        return database().get_message_by_name(self.name).senders[0]
+        return _layouts()[self.name].sender
 
 
 @lru_cache(maxsize=1)
@@ -63,9 +68,33 @@ def database() -> cantools.database.can.Database:
     return cantools.database.load_file(str(DBC_PATH))
 
 
+@dataclass(frozen=True)
+class Layout:
+    """What the hot path needs of one DBC message: its id, its frame kind and its packer."""
+
+    name: str
+    frame_id: int          # node 0's
+    length: int            # data bytes
+    extended: bool
+    fd: bool
+    sender: str
+    packer: MessagePacker
+
+
+@lru_cache(maxsize=1)
+def _layouts() -> dict[str, Layout]:
+    return {m.name: Layout(m.name, m.frame_id, m.length, m.is_extended_frame, m.is_fd, m.senders[0],
+                           MessagePacker(m)) for m in database().messages}
+
+
 @lru_cache(maxsize=1)
 def _by_command() -> dict:
-    return {(m.is_extended_frame, m.frame_id & CMD_MASK): m for m in database().messages}
+    return {(lay.extended, lay.frame_id & CMD_MASK): lay for lay in _layouts().values()}
+
+
+def layout(name: str) -> Layout:
+    """The layout of DBC message `name` (KeyError for an unknown name)."""
+    return _layouts()[name]
 
 
 def split_id(arbitration_id: int) -> tuple[int, int]:
@@ -83,16 +112,19 @@ class Codec:
         self.db = database()
 
     def arbitration_id(self, name: str) -> int:
-        m = self.db.get_message_by_name(name)
-        return m.frame_id | (self.node << NODE_SHIFT)
+        return _layouts()[name].frame_id | (self.node << NODE_SHIFT)
 
     def encode(self, name: str, signals: dict | None = None, timestamp: float = 0.0) -> can.Message:
-        """A python-can message for `name` with `signals` (clipped values are the caller's job)."""
-        m = self.db.get_message_by_name(name)
-        data = m.encode(signals or {}, strict=True) if m.signals else b""
-        return can.Message(arbitration_id=m.frame_id | (self.node << NODE_SHIFT), data=data,
-                           is_extended_id=m.is_extended_frame, is_fd=m.is_fd, timestamp=timestamp,
-                           bitrate_switch=m.is_fd)
+        """A python-can message for `name` with `signals` (clipped values are the caller's job;
+        a value out of its DBC range raises PackError)."""
+        lay = _layouts()[name]
+        data = lay.packer.encode(signals or {}) if lay.length else b""
+        return self.message(lay, data, timestamp)
+
+    def message(self, lay: Layout, data: bytes, timestamp: float = 0.0) -> can.Message:
+        """A python-can message of layout `lay` for this node with payload `data`."""
+        return can.Message(arbitration_id=lay.frame_id | (self.node << NODE_SHIFT), data=data,
+                           is_extended_id=lay.extended, is_fd=lay.fd, timestamp=timestamp, bitrate_switch=lay.fd)
 
     def message_of(self, frame: can.Message):
         """The DBC message a frame belongs to, or None when it is not addressed to this node."""
@@ -109,15 +141,15 @@ class Codec:
         """Decode a frame for this node; None when it is another node's, or (with `sender`) when
         another sender's message (e.g. a node's own frames echoed back). Raises ProtocolError."""
         m = self.message_of(frame)
-        if m is None or (sender is not None and m.senders[0] != sender):
+        if m is None or (sender is not None and m.sender != sender):
             return None
         if frame.is_remote_frame:
             return Frame(m.name, self.node, {"remote": True}, frame)
         if len(frame.data) != m.length:
             raise ProtocolError(WRONG_LENGTH, f"{m.name}: {len(frame.data)} data bytes, expected {m.length}")
         try:
-            signals = m.decode(bytes(frame.data), decode_choices=False) if m.signals else {}
-        except Exception as e:  # cantools raises several types for malformed data
+            signals = m.packer.decode(bytes(frame.data)) if m.length else {}
+        except PackError as e:
             raise ProtocolError(BAD_VALUE, f"{m.name}: cannot decode: {e}") from None
         return Frame(m.name, self.node, signals, frame)
 
@@ -164,28 +196,36 @@ def window_frames(codec: Codec, seq: int, end_sample: int, states: np.ndarray, u
         return [codec.encode("Bench_Drive", header), *frames]
     if n1 > MAX_CLASSIC_SAMPLES:
         raise ValueError(f"a classic CAN window carries at most {MAX_CLASSIC_SAMPLES} samples, got {n1}")
-    clip = 0
     theta_end = float(states[-1, 0])
-    for k in range(n1):
-        values = {"Theta_Rel": float(states[k, 0]) - theta_end, "Speed": float(states[k, 1]),
-                  "Ia": float(states[k, 2]), "Ib": float(states[k, 3]), "Voltage": float(volts[k])}
-        sig = {"Drive_Mux": k}
-        for name, v in values.items():
-            lo, hi = _RANGES[name]
-            if not lo <= v <= hi:
+    values = np.empty((n1, 5))
+    values[:, 0] = states[:, 0] - theta_end   # Theta_Rel, Speed, Ia, Ib, Voltage (_SAMPLE_FIELDS)
+    values[:, 1:4] = states[:, 1:4]
+    values[:, 4] = volts
+    inside = (values >= _LO) & (values <= _HI)
+    clip = 0
+    if not inside.all():
+        for j, name in enumerate(_SAMPLE_FIELDS):
+            if not inside[:, j].all():
                 clip |= _CLIP_BIT[name]
-                v = min(max(v, lo), hi)
-            sig[name] = v
-        frames.append(codec.encode("Bench_Drive", sig))
+        values = np.clip(values, _LO, _HI)
+    lay = _layouts()["Bench_Drive"]
+    samples = [codec.message(lay, data) for data in _sample_rows().pack(np.arange(n1), values)]
     header = {"Drive_Mux": MUX_HEADER, "Clip_Flags": clip, "Window_Seq": seq & 0xFFFF, "N_Samples": n1,
               "End_Sample": end_sample & 0xFFFFFFFF}
     end = {"Drive_Mux": MUX_END, "Theta_End": round(theta_end % TWO_PI, 4) % 6.5535,
            "Integral": float(states[-1, 4]),
            "Ia_Fine": _fine(float(states[-1, 2]), "Ia"), "Ib_Fine": _fine(float(states[-1, 3]), "Ib")}
-    return [codec.encode("Bench_Drive", header), *frames, codec.encode("Bench_Drive", end)]
+    return [codec.encode("Bench_Drive", header), *samples, codec.encode("Bench_Drive", end)]
 
 
 _RANGES = {name: signal_range("Bench_Drive", name) for name in _SAMPLE_FIELDS}
+_LO = np.array([_RANGES[n][0] for n in _SAMPLE_FIELDS])
+_HI = np.array([_RANGES[n][1] for n in _SAMPLE_FIELDS])
+
+
+@lru_cache(maxsize=1)
+def _sample_rows():
+    return _layouts()["Bench_Drive"].packer.rows_packer(_SAMPLE_FIELDS)
 _FINE = {"Ia": "Ia_Fine", "Ib": "Ib_Fine"}
 _FINE_RANGES = {name: signal_range("Bench_Drive", fine) for name, fine in _FINE.items()}
 _SCALES = {name: signal_scale("Bench_Drive", name) for name in _FINE}

@@ -1,0 +1,277 @@
+"""Per-message packers built from the loaded DBC: the hot path's encoder and decoder.
+
+cantools stays the loader, the tooling and the test oracle (tests/test_packers.py checks these
+packers against `Message.encode` / `Message.decode` for random values of every signal of every
+message); what it costs per call (about 40 us to encode an 8-byte frame) is paid here once, when
+the DBC loads: each signal becomes a (shift, mask, scale, offset) record, and a frame is one
+little-endian integer assembled from them. `RowsPacker` packs many frames of one message (the
+capture window) in one numba call.
+
+Same semantics as cantools' strict encode and its decode with decode_choices=False: raw =
+round((value - offset) / scale) (half to even), a value outside [minimum, maximum] (beyond a
+millionth of a step) or a multiplexer value the DBC does not define raises PackError, integer
+signals decode to int, scaled ones to float.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from dataclasses import dataclass
+
+import numba as nb
+import numpy as np
+
+
+class PackError(ValueError):
+    """A value or a payload the DBC does not admit."""
+
+
+@dataclass(frozen=True)
+class Field:
+    """One signal of a message, as the packers need it."""
+
+    name: str
+    start: int            # least significant bit, in the payload read as a little-endian integer
+    length: int           # bits
+    signed: bool
+    kind: str             # "int" | "f32" | "f64"
+    scale: float
+    offset: float
+    integral: bool        # decodes to int (integer scale and offset), else float
+    minimum: float | None
+    maximum: float | None
+    choices: frozenset    # raw values a value table names (exempt from the range check)
+
+    @classmethod
+    def of(cls, signal) -> Field:
+        if signal.byte_order != "little_endian":
+            raise NotImplementedError(f"{signal.name}: big-endian signals are not supported by the fast packers")
+        kind = "int"
+        if signal.is_float:
+            kind = {32: "f32", 64: "f64"}.get(signal.length)
+            if kind is None:
+                raise NotImplementedError(f"{signal.name}: a {signal.length}-bit float")
+        conv = signal.conversion
+        integral = not signal.is_float and isinstance(conv.scale, int) and isinstance(conv.offset, int)
+        choices = frozenset(conv.choices) if getattr(conv, "choices", None) else frozenset()
+        return cls(signal.name, signal.start, signal.length, signal.is_signed, kind, conv.scale, conv.offset,
+                   integral, signal.minimum, signal.maximum, choices)
+
+    @property
+    def mask(self) -> int:
+        return (1 << self.length) - 1
+
+    @property
+    def raw_limits(self) -> tuple[int, int]:
+        """Smallest and largest raw value the field's bits hold."""
+        if self.signed:
+            return -(1 << (self.length - 1)), (1 << (self.length - 1)) - 1
+        return 0, self.mask
+
+    def limits(self) -> tuple[float, float]:
+        """Physical values admitted: [minimum, maximum] widened by a millionth of a step (as
+        cantools' strict check), -inf / inf where the DBC sets none."""
+        tol = abs(self.scale) * 1e-6
+        return (-math.inf if self.minimum is None else self.minimum - tol,
+                math.inf if self.maximum is None else self.maximum + tol)
+
+    def encoder(self):
+        """fn(value) -> the field's bits in place (shifted to `start`); raises PackError."""
+        name, start, mask, scale, offset, choices = self.name, self.start, self.mask, self.scale, self.offset, \
+            self.choices
+        lo, hi = self.limits()
+        rlo, rhi = self.raw_limits
+        if self.kind == "f32":
+            pack, unpack = struct.Struct("<f").pack, struct.Struct("<I").unpack
+
+            def enc(v):
+                if v < lo or v > hi:    # (NaN passes, as in cantools: the drive checks finiteness)
+                    raise PackError(f"{name}: {v!r} outside [{self.minimum}, {self.maximum}]")
+                try:
+                    return unpack(pack(v))[0] << start
+                except (OverflowError, struct.error):
+                    raise PackError(f"{name}: {v!r} is not a float32") from None
+            return enc
+        if self.kind == "f64":
+            pack, unpack = struct.Struct("<d").pack, struct.Struct("<Q").unpack
+
+            def enc(v):
+                if v < lo or v > hi:
+                    raise PackError(f"{name}: {v!r} outside [{self.minimum}, {self.maximum}]")
+                try:
+                    return unpack(pack(v))[0] << start
+                except struct.error:
+                    raise PackError(f"{name}: {v!r} is not a number") from None
+            return enc
+        unit = scale == 1 and offset == 0
+
+        def enc(v):
+            try:
+                r = round(v) if unit else round((v - offset) / scale)
+            except (TypeError, ValueError, OverflowError):
+                raise PackError(f"{name}: {v!r} is not a finite number") from None
+            if (v < lo or v > hi) and r not in choices:
+                raise PackError(f"{name}: {v!r} outside [{self.minimum}, {self.maximum}]")
+            if not rlo <= r <= rhi:
+                raise PackError(f"{name}: raw {r} does not fit {self.length} bits")
+            return (r & mask) << start
+        return enc
+
+    def decoder(self):
+        """fn(word) -> the physical value of this field in a payload read as a little-endian integer."""
+        start, mask, length, scale, offset = self.start, self.mask, self.length, self.scale, self.offset
+        if self.kind in ("f32", "f64"):
+            pack, unpack = (struct.Struct("<I").pack, struct.Struct("<f").unpack) if self.kind == "f32" else \
+                (struct.Struct("<Q").pack, struct.Struct("<d").unpack)
+            return lambda word: unpack(pack((word >> start) & mask))[0]
+        sign = 1 << (length - 1) if self.signed else 0
+        full = 1 << length
+        unit = self.integral and scale == 1 and offset == 0
+
+        def dec(word):
+            r = (word >> start) & mask
+            if r & sign:
+                r -= full
+            return r if unit else r * scale + offset
+        return dec
+
+
+class MessagePacker:
+    """Encoder and decoder of one DBC message (one level of multiplexing at most)."""
+
+    def __init__(self, message):
+        self.name = message.name
+        self.length = message.length
+        fields = [Field.of(s) for s in message.signals]
+        muxes = [s for s in message.signals if s.is_multiplexer]
+        if len(muxes) > 1 or any(s.multiplexer_signal not in (None, *(m.name for m in muxes))
+                                 for s in message.signals):
+            raise NotImplementedError(f"{message.name}: nested multiplexing")
+        self.fields = {f.name: f for f in fields}
+        self.mux: Field | None = self.fields[muxes[0].name] if muxes else None
+        common = [f for f, s in zip(fields, message.signals, strict=True) if s.multiplexer_ids is None]
+        by_mux: dict[int, list[Field]] = {}
+        for f, s in zip(fields, message.signals, strict=True):
+            for k in s.multiplexer_ids or ():
+                by_mux.setdefault(k, []).append(f)
+        # (name, encoder, decoder) of the signals a frame carries: all of them, or per mux value
+        # the common ones and those the value selects
+        codecs = {f.name: (f.name, f.encoder(), f.decoder()) for f in fields}
+        self._common = tuple(codecs[f.name] for f in common)
+        self._by_mux = {k: tuple(codecs[f.name] for f in common + v) for k, v in by_mux.items()}
+        self._mux_decode = self.fields[self.mux.name].decoder() if self.mux else None
+
+    def _selected(self, mux_value) -> tuple:
+        try:
+            return self._by_mux[mux_value]
+        except (KeyError, TypeError):
+            raise PackError(f"{self.name}: multiplexer {self.mux.name} = {mux_value!r} is not defined "
+                            f"(defined: {sorted(self._by_mux)})") from None
+
+    def signals(self, mux_value=None) -> list[str]:
+        """Names of the signals a frame carries (for a multiplexed message: with mux_value)."""
+        return [c[0] for c in (self._common if self.mux is None else self._selected(mux_value))]
+
+    def encode(self, values: dict) -> bytes:
+        """Payload of the message for `values` (exactly the signals the multiplexer selects)."""
+        if self.mux is None:
+            sel = self._common
+        else:
+            if self.mux.name not in values:
+                raise PackError(f"{self.name}: the multiplexer {self.mux.name} is missing")
+            sel = self._selected(values[self.mux.name])
+        word = 0
+        try:
+            for name, enc, _dec in sel:
+                word |= enc(values[name])
+        except KeyError as e:
+            raise PackError(f"{self.name}: signal {e.args[0]} missing") from None
+        if len(values) != len(sel):
+            extra = sorted(set(values) - {c[0] for c in sel})
+            raise PackError(f"{self.name}: signals {extra} not in this frame")
+        return word.to_bytes(self.length, "little")
+
+    def decode(self, data: bytes) -> dict:
+        """Signals of a payload of exactly `length` bytes (the caller checks the length)."""
+        word = int.from_bytes(data, "little")
+        sel = self._common if self.mux is None else self._selected(self._mux_decode(word))
+        return {name: dec(word) for name, _enc, dec in sel}
+
+    def rows_packer(self, names: tuple[str, ...]) -> RowsPacker:
+        """A packer of many frames of this message carrying the signals `names` (and the mux)."""
+        return RowsPacker(self, names)
+
+
+class RowsPacker:
+    """Many 8-byte frames of one message in one numba call: the capture window's samples."""
+
+    def __init__(self, packer: MessagePacker, names: tuple[str, ...]):
+        if packer.length > 8:
+            raise NotImplementedError(f"{packer.name}: rows of at most 8 bytes")
+        fields = [packer.fields[n] for n in names]
+        for f in fields:
+            if f.kind != "int":
+                raise NotImplementedError(f"{f.name}: rows of scaled integer signals only")
+        self.packer, self.names = packer, names
+        self.length = packer.length
+        mux = packer.mux
+        self._mux_start = mux.start if mux else 0
+        # the multiplexer values whose frames carry every signal of `names`
+        carry = [k for k, sel in packer._by_mux.items() if set(names) <= {c[0] for c in sel}] if mux else [0]
+        if not carry:
+            raise ValueError(f"{packer.name}: no multiplexer value carries all of {names}")
+        self._mux_ok = np.array(sorted(carry), dtype=np.int64)
+        self._start = np.array([f.start for f in fields], dtype=np.uint64)
+        self._mask = np.array([f.mask for f in fields], dtype=np.uint64)
+        self._scale = np.array([f.scale for f in fields], dtype=np.float64)
+        self._offset = np.array([f.offset for f in fields], dtype=np.float64)
+        lims = np.array([f.limits() for f in fields], dtype=np.float64).reshape(len(fields), 2)
+        self._lo, self._hi = lims[:, 0].copy(), lims[:, 1].copy()
+        rl = np.array([f.raw_limits for f in fields], dtype=np.float64).reshape(len(fields), 2)
+        self._rlo, self._rhi = rl[:, 0].copy(), rl[:, 1].copy()
+
+    def pack(self, mux: np.ndarray, values: np.ndarray) -> list[bytes]:
+        """Payloads of rows i: multiplexer mux[i] (int64) and values[i, j] of signal names[j] (float64,
+        in range: clip first). A value out of range or a mux value not defined raises PackError."""
+        words = np.empty(values.shape[0], dtype=np.uint64)
+        bad = _pack_rows(np.ascontiguousarray(mux, dtype=np.int64), np.ascontiguousarray(values, dtype=np.float64),
+                         self._mux_start, self._mux_ok, self._start, self._mask, self._scale, self._offset,
+                         self._lo, self._hi, self._rlo, self._rhi, words)
+        if bad >= 0:
+            i, j = divmod(int(bad), values.shape[1] + 1)
+            if j == values.shape[1]:
+                raise PackError(f"{self.packer.name}: multiplexer value {int(mux[i])} does not carry {self.names}")
+            f = self.packer.fields[self.names[j]]
+            raise PackError(f"{f.name}: {values[i, j]!r} outside [{f.minimum}, {f.maximum}] (row {i})")
+        b = words.tobytes()
+        n = self.length
+        return [b[8 * i:8 * i + n] for i in range(words.shape[0])]
+
+
+@nb.njit(cache=True)
+def _pack_rows(mux, values, mux_start, mux_ok, start, mask, scale, offset, lo, hi, rlo, rhi, out):
+    """Little-endian frame words of rows of scaled integer signals; -1, or the index
+    i * (n_fields + 1) + j of the first bad value (j = n_fields: a bad mux value)."""
+    nf = values.shape[1]
+    for i in range(values.shape[0]):
+        ok = False
+        for m in mux_ok:
+            if m == mux[i]:
+                ok = True
+        if not ok:
+            return i * (nf + 1) + nf
+        w = np.uint64(mux[i]) << np.uint64(mux_start)
+        for j in range(nf):
+            v = values[i, j]
+            if not (lo[j] <= v <= hi[j]):
+                return i * (nf + 1) + j
+            if scale[j] == 1.0 and offset[j] == 0.0:
+                r = np.rint(v)
+            else:
+                r = np.rint((v - offset[j]) / scale[j])
+            if not (rlo[j] <= r <= rhi[j]):
+                return i * (nf + 1) + j
+            w |= (np.uint64(np.int64(r)) & mask[j]) << start[j]
+        out[i] = w
+    return -1
