@@ -4,9 +4,11 @@
 
 Prints one JSON object:
 - warm: wall time (s) of a 3 s BLDC run with CATSCG (600 tuning cycles) once the kernels are
-  loaded, median/min/max over `repeats` runs (goal: median <= 0.25 s);
+  loaded, median/min/max over `repeats` runs (goal of the paper-literal catscg-paper: median
+  <= 0.25 s; none for the default tuner, whose 5 ms prediction costs ~4x more);
 - cycle_us: identification + prediction time per tuning cycle, p50/p99/max pooled over the warm
-  runs (goal: p99 <= 500 us; the period is 5 ms);
+  runs (goal: p99 within the host allowance of the bench configs: 500 us for catscg-paper, 800 us
+  for the default catscg; the period is 5 ms);
 - cold: child processes running the same scenario twice, (a) with NUMBA_CACHE_DIR set to a fresh
   empty directory (every kernel compiled: first run minus second run is the compile time) and
   (b) with that now filled cache (a new process loading the cached kernels).
@@ -23,8 +25,8 @@ import sys
 import tempfile
 import time
 
-GOAL_WARM_S = 0.25
-GOAL_P99_US = 500.0
+GOALS = {"catscg-paper": (0.25, 500.0)}   # tuner -> (warm median s, cycle p99 us)
+GOAL_DEFAULT = (None, 800.0)             # the other tuners: the bench configs' host allowance
 
 # run in a child: import, two runs of the scenario, timings as one JSON line
 CHILD = r"""
@@ -68,7 +70,7 @@ def main() -> int:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--condition", default="noc", help="scenario name (noc, doc)")
     ap.add_argument("--tuner", default="catscg",
-                    help="tuner config name (catscg, catscg-period-horizon); the goals are catscg's")
+                    help="tuner config name (catscg: the default; catscg-paper: the paper-literal settings)")
     ap.add_argument("--no-cold", action="store_true", help="skip the cold-start child processes")
     a = ap.parse_args()
 
@@ -76,6 +78,7 @@ def main() -> int:
     from hil.simulate import run_closed_loop
 
     cfg = build_run(scenario=a.condition, seed=1, tuner=a.tuner)
+    goal_warm, goal_p99 = GOALS.get(a.tuner, GOAL_DEFAULT)
     t = time.perf_counter()
     first = run_closed_loop(cfg)          # loads (or compiles) every kernel
     first_s = time.perf_counter() - t
@@ -94,11 +97,11 @@ def main() -> int:
         "deterministic": len(set(ises)) == 1 and ises[0] == first.ise,
         "in_process_first_run_s": first_s,
         "warm": {"repeats": a.repeats, "median_s": statistics.median(walls), "min_s": min(walls),
-                 "max_s": max(walls), "runs_s": walls, "goal_s": GOAL_WARM_S,
-                 "meets_goal": statistics.median(walls) <= GOAL_WARM_S},
+                 "max_s": max(walls), "runs_s": walls, "goal_s": goal_warm,
+                 "meets_goal": None if goal_warm is None else statistics.median(walls) <= goal_warm},
         "cycle_us": {"n": len(cycle_us), "p50": _pct(cycle_us, 50), "p99": _pct(cycle_us, 99),
                      "max": max(cycle_us), "identification_p50": _pct(id_us, 50),
-                     "goal_p99": GOAL_P99_US, "meets_goal": _pct(cycle_us, 99) <= GOAL_P99_US},
+                     "goal_p99": goal_p99, "meets_goal": _pct(cycle_us, 99) <= goal_p99},
     }
     if not a.no_cold:
         with tempfile.TemporaryDirectory(prefix="hil-numba-cold-") as d:

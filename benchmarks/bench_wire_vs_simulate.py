@@ -8,8 +8,7 @@ the same seeds. A `noise floor` variant re-runs `hil simulate` with the initial 
 for the first 50 us only): how far single seeds move when nothing but the optimisers' path changes.
 
   python benchmarks/bench_wire_vs_simulate.py                   # seeds 1..30, NOC and DOC, ~6 min
-  python benchmarks/bench_wire_vs_simulate.py --seeds 100 --variants default \\
-      --bench configs/bench/lockstep-virtual-horizon.yaml      # the tuner's realistic latency, ~3 min
+  python benchmarks/bench_wire_vs_simulate.py --seeds 100 --variants default   # ~3 min
 
 Prints one JSON object: per scenario the reference mean ISE and, per variant, the mean ISE, the
 difference of the means (%), the single-seed differences (%): smallest, largest, mean and its
@@ -25,7 +24,7 @@ import sys
 from multiprocessing import Pool
 
 BENCH = "configs/bench/lockstep-virtual.yaml"
-TUNER = "catscg-period-horizon"
+TUNER = "catscg"   # the default tuner (5 ms period horizon)
 ARRIVAL = "link.gains_take_effect=on_arrival"
 VARIANTS = {   # name -> bench --set overrides (None: hil simulate with these run overrides)
     "default": ["link.quantization=wire", "link.model_latency=true", "link.gains_take_effect=at_instant",
@@ -89,8 +88,8 @@ def main() -> int:
     ap.add_argument("--variants", default=",".join(VARIANTS), help=f"comma-separated of {', '.join(VARIANTS)}")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--tuner", default=TUNER, help=f"tuner config name (default {TUNER})")
-    ap.add_argument("--bench", default=BENCH, help=f"bench config (default {BENCH}; "
-                    "configs/bench/lockstep-virtual-horizon.yaml: this tuner's realistic host allowance)")
+    ap.add_argument("--bench", default=BENCH, help=f"bench config (default {BENCH}: the default tuner's "
+                    "realistic host allowance, 0.8 ms)")
     ap.add_argument("--set", dest="sets", action="append", default=[], metavar="PATH=VALUE",
                     help="extra bench override for every bench variant, e.g. link.host_allowance_s=1.2e-3")
     args = ap.parse_args()

@@ -134,6 +134,23 @@ def test_defaults_are_the_papers_settings():
     assert t["strategy"] == "catscg"
 
 
+
+def test_default_tuner_is_the_period_horizon_reading_and_the_paper_literal_is_one_name_away():
+    default, paper = build_run()["tuner"], build_run(tuner="catscg-paper")["tuner"]
+    # the default predicts over the whole 5 ms period at 25 us, u_hat saturated like the drive
+    assert (default["horizon_s"], default["prediction"]["constraint"], default["prediction"]["dt_s"]) == (
+        5e-3, "saturate", 2.5e-5)
+    # the paper read literally: a 50 us horizon at dt, violations counted (eq. 24)
+    assert (paper["horizon_s"], paper["prediction"]["constraint"], paper["prediction"]["dt_s"]) == (
+        5e-5, "count", None)
+    # everything else is the paper's in both
+    rest = {k for k in default if k not in ("horizon_s", "prediction")}
+    assert {k: default[k] for k in rest} == {k: paper[k] for k in rest}
+    assert {k: v for k, v in default["prediction"].items() if k not in ("constraint", "dt_s")} == {
+        k: v for k, v in paper["prediction"].items() if k not in ("constraint", "dt_s")}
+    # the old name of the default still loads, to the same settings
+    assert load_section("tuner", "catscg-period-horizon")[0] == default
+
 def test_doc_scenario_is_section_4_1():
     s, _ = load_section("scenario", "doc")
     assert s["load"] == {"torque_Nm": 1.0, "start_s": 0.5, "end_s": 2.5}

@@ -47,7 +47,7 @@ def test_lead_kernel_matches_a_step_by_step_euler_loop():
 
 
 def test_tuner_takes_lead_plus_horizon_reference_and_its_gains_depend_on_the_lead():
-    cfg = build_run(None, tuner="catscg-period-horizon")
+    cfg = build_run(None, tuner="catscg")
     plain = Catscg(cfg["motor"], cfg["tuner"], 1)
     led = Catscg(cfg["motor"], cfg["tuner"], 1, lead_s=2.5e-3)
     assert plain.n_ref == plain.n_f and led.n_ref == led.n_f + 100
@@ -72,7 +72,7 @@ def test_host_lead_is_the_drives_modelled_latency():
 
 
 def test_in_process_latency_with_and_without_compensation_runs_600_cycles():
-    cfg = build_run(None, tuner="catscg-period-horizon", seed=2)
+    cfg = build_run(None, tuner="catscg", seed=2)
     late = run_closed_loop(cfg, latency_steps=500)
     comp = run_closed_loop(cfg, latency_steps=500, compensate="always")
     gated = run_closed_loop(cfg, latency_steps=500, compensate="reference_changes")
@@ -150,7 +150,7 @@ def test_real_time_holds_early_gains_until_their_instant():
 
 
 def test_in_process_loop_follows_the_same_schedule():
-    cfg = build_run(None, tuner="catscg-period-horizon", seed=2, sets=["scenario.duration_s=0.1"])
+    cfg = build_run(None, tuner="catscg", seed=2, sets=["scenario.duration_s=0.1"])
     at = run_closed_loop(cfg, latency_steps=500, compensate="transients")
     late = run_closed_loop(cfg, latency_steps=500, compensate="transients", gains_take_effect="on_arrival")
     instants = [int(k) for k in tuning_steps(cfg["tuner"], 20_000)]
@@ -171,7 +171,7 @@ def test_at_instant_needs_the_latency_under_the_period():
 def test_transients_lead_also_while_the_speed_still_settles():
     """reference_changes skips the lead once the reference is flat; transients keeps it while the
     speed error exceeds TRANSIENT_ERROR_RAD_S (the settling after a step), and not in steady state."""
-    cfg = build_run(None, tuner="catscg-period-horizon")
+    cfg = build_run(None, tuner="catscg")
     flat = np.full(100 + 200, 100.0)
     settling = np.array([0.0, 111.0, 4.0, -2.0, 0.05])
     steady = np.array([0.0, 100.0 + 0.5 * TRANSIENT_ERROR_RAD_S, 4.0, -2.0, 0.05])

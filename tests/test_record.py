@@ -198,7 +198,7 @@ def test_compensated_run_replays_with_its_lead_and_not_without(tmp_path):
     rebuilds that lead from the recorded config. The same log with the option flipped off in its
     /config must fail to replay from the first decision whose lead reaches a reference step."""
     path = tmp_path / "comp.mcap"
-    assert main(["bench", "--config", BENCH, "--spawn-drive", "--set", "run.tuner=catscg-period-horizon", "--set",
+    assert main(["bench", "--config", BENCH, "--spawn-drive", "--set", "run.tuner=catscg", "--set",
                  "link.latency_compensation=reference_changes",
                  "--record", str(path), "--json"]) == 0
     log = read_log(path)

@@ -3,4 +3,4 @@ run: {motor: bldc, scenario: noc, tuner: catscg, seed: 1}
 bus: netns-udp
 node_id: 0
 time_mode: lockstep
-link: {bitrate: 1000000, quantization: wire, model_latency: true, host_allowance_s: 5.0e-4}
+link: {bitrate: 1000000, quantization: wire, model_latency: true, host_allowance_s: 8.0e-4}

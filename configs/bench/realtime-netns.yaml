@@ -1,8 +1,8 @@
 # Real time: the drive paces simulated time to the wall clock and never waits for the host.
-# The tuner that regulates well under DOC (catscg-period-horizon, near the paper's Table 4), with
+# The default tuner (catscg: regulates well under DOC, near the paper's Table 4), with
 # the host allowance its cycle needs (p99 0.59-0.73 ms): the drive takes each window 2.96 ms
 # before its tuning instant and holds the gains that arrive earlier for the instant itself.
-run: {motor: bldc, scenario: doc, tuner: catscg-period-horizon, seed: 1}
+run: {motor: bldc, scenario: doc, tuner: catscg, seed: 1}
 bus: netns-udp
 node_id: 0
 time_mode: realtime

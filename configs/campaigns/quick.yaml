@@ -2,7 +2,7 @@
 # (the start-up, where most of the ISE is). 24 runs, a few seconds on two cores.
 name: quick
 description: Quick check of the campaign machinery (3 seeds, 0.5 s scenarios).
-tuner: catscg-period-horizon
+tuner: catscg
 strategies: [catscg, ode, oga, opso]
 conditions: [noc, doc]
 seeds: [1, 2, 3]

@@ -1,12 +1,12 @@
 # Beyond the paper: CATSCG's ISE against the forward prediction horizon (50 us .. 5 ms, the tuning
 # period held at 5 ms) and against the tuning period (1 .. 20 ms, the horizon held at 5 ms), on the
-# period-horizon tuner (u_hat saturated like the drive). The prediction step grows with the horizon so
+# default tuner (period-horizon, u_hat saturated like the drive). The prediction step grows with the horizon so
 # that a prediction never takes more than 200 steps (the cycle cost stays bounded): 5 us up to 1 ms,
 # 25 us for 2.5 and 5 ms. The baseline is the best fixed PI gains on the same plant (9 x 9 grid): the
 # ISE every adaptive strategy has to beat.
 name: sweep-horizon
 description: CATSCG ISE against the prediction horizon and the tuning period, with the best fixed gains.
-tuner: catscg-period-horizon
+tuner: catscg
 strategies: [catscg]
 conditions: [noc, doc]
 seeds: {first: 1, last: 5}

@@ -1,11 +1,11 @@
 # Paper 000, section 4.2: the four adaptive strategies under NOC and DOC, thirty independent runs
 # each (240 runs of 3 s), and the statistics of Tables 4-9.
-# The tuner is the variant that lands near the paper's Table 4 (docs/interpretation.md); set
-# `tuner: catscg` for the paper-literal settings (50 us horizon, violation counting).
+# The tuner is the default, catscg (the 5 ms period-horizon reading that lands near the paper's
+# Table 4, docs/interpretation.md); table4-paper.yaml runs the same with the paper-literal settings.
 name: table4
 description: Paper 000 Tables 4-9 (CATSCG, ATCB/ODE, ATCB/OGA, ATCB/OPSO; NOC, DOC; seeds 1-30).
 motor: bldc
-tuner: catscg-period-horizon
+tuner: catscg          # the default tuner (configs/tuner/catscg.yaml)
 strategies: [catscg, ode, oga, opso]
 conditions: [noc, doc]
 seeds: {first: 1, last: 30}

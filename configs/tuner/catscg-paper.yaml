@@ -1,4 +1,7 @@
-# CATSCG settings (paper 000, sections 3-4.1).
+# CATSCG as the paper reads literally (paper 000, sections 3-4.1): a 50 us prediction horizon and
+# the violation count of eq. 24. It does not regulate: NOC seed 1 gives ISE 99.06 (paper 25.07) with
+# kp and ki jumping between 0 and 200 every 5 ms (docs/interpretation.md). The default tuner
+# (catscg.yaml) extends this file; use `--tuner catscg-paper` for the literal reading.
 strategy: catscg       # catscg (CODE) | ode | oga | opso | fixed
 dt_s: 5.0e-6           # sampling and integration step
 period_s: 5.0e-3       # tuning period (Delta t bar)

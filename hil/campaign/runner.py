@@ -59,7 +59,7 @@ CAMPAIGN = Fields({
     "alpha": Number(gt=0, max=1),
     "workers": Nullable(Number(min=1, integer=True)),
     "report": Fields({"boxplot": _Any(), "best_worst": _Any()}, defaults={"boxplot": True, "best_worst": True}),
-}, defaults={"name": None, "description": "", "motor": "bldc", "tuner": "catscg-period-horizon",
+}, defaults={"name": None, "description": "", "motor": "bldc", "tuner": "catscg",
              "strategies": list(ADAPTIVE), "conditions": ["noc", "doc"], "seeds": {"first": 1, "last": 30},
              "sets": [], "variants": None, "baseline": None, "alpha": 0.05, "workers": None, "report": None})
 VARIANT = Fields({"name": STR, "sets": Sequence(STR, min_len=0), "axis": Nullable(STR), "value": Nullable(Number())},
