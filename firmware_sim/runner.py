@@ -49,12 +49,16 @@ class PlantRunner:
         self.dt = tuner["dt_s"]
         self.n_steps = round(scenario["duration_s"] / self.dt)
         self.n_first = min(round(FIRST_SECONDS / self.dt), self.n_steps)
+        # the end of the first tuning period (first_tuning_s + period_s): what the tuner controls
+        # is the ISE from there on (before it, the start-up under the initial and first gains)
+        self.n_startup = min(round((tuner["first_tuning_s"] + tuner["period_s"]) / self.dt), self.n_steps)
         self.gains = np.array([tuner["initial_gains"]["kp"], tuner["initial_gains"]["ki"]], dtype=np.float64)
         self.open_loop_v = np.nan
         self.x = self.plant.x0.copy()
         self.k = 0
         self.ise = 0.0
         self.ise_first = 0.0
+        self.ise_startup = 0.0   # ISE (rad^2/s) of the samples k < n_startup
         self.n_w = window_steps
         self.hist = np.zeros((0, N_TRACE))
         # samples whose trace rows are kept (plots): every decimate-th, and every fine_every-th
@@ -93,6 +97,9 @@ class PlantRunner:
             if self.k < self.n_first:
                 self.ise_first += d
             tr = self._trace[:n]
+            if self.k < self.n_startup:   # chunks are not cut here (that would reorder the ISE's sum)
+                m = min(n, self.n_startup - self.k)
+                self.ise_startup += d if m == n else self.dt * float(np.sum((tr[:m, 7] - tr[:m, 6]) ** 2))
             if self._next_keep < self._keep.size:
                 i0 = self._next_keep
                 i1 = int(np.searchsorted(self._keep, self.k + n))
@@ -128,6 +135,11 @@ class PlantRunner:
         before, after = p.ref_t < t, p.ref_t > t
         p.ref_t = np.concatenate([p.ref_t[before], [t], p.ref_t[after]])
         p.ref_v = np.concatenate([p.ref_v[before], [speed], p.ref_v[after]])
+
+    @property
+    def ise_after_startup(self) -> float:
+        """ISE (rad^2/s) of the samples from first_tuning_s + period_s on (0 before that instant)."""
+        return self.ise - self.ise_startup if self.k > self.n_startup else 0.0
 
     @property
     def done(self) -> bool:

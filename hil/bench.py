@@ -319,7 +319,7 @@ def spawn_drive(bench: dict, config_path: str, sets: list[str], log_path: Path |
 
         bus = open_bus(bench)
         drive = Drive(bench, bus)
-        out: dict = {}
+        out: dict = {"drive": drive}   # the drive itself, and "summary" (Drive.run's) once it ends
 
         def target():
             try:

@@ -21,6 +21,7 @@ from hil.tuner.catscg import Catscg, Cycle
 class RunResult:
     ise: float
     ise_first_5ms: float
+    ise_after_startup: float   # rad^2/s, from the end of the first tuning period on (first_tuning_s + period_s)
     sim_s: float
     wall_s: float
     cycles: list[Cycle] = field(default_factory=list)
@@ -31,6 +32,7 @@ class RunResult:
         return {
             "ise": self.ise,
             "ise_first_5ms": self.ise_first_5ms,
+            "ise_after_startup": self.ise_after_startup,
             "sim_s": self.sim_s,
             "wall_s": self.wall_s,
             "cycles": len(self.cycles),
@@ -94,7 +96,8 @@ def run_closed_loop(cfg: dict, *, strategy: str | None = None, gains: tuple[floa
     wall = time.perf_counter() - t_wall
     if recorder is not None:
         record_truth(recorder, runner, spans_due)
-    return RunResult(ise=runner.ise, ise_first_5ms=runner.ise_first, sim_s=round(runner.n_steps * runner.dt, 9),
+    return RunResult(ise=runner.ise, ise_first_5ms=runner.ise_first, ise_after_startup=runner.ise_after_startup,
+                     sim_s=round(runner.n_steps * runner.dt, 9),
                      wall_s=wall, cycles=cycles, final_gains=runner.gains.tolist(), trace=runner.trace())
 
 

@@ -51,6 +51,8 @@ def test_exact_unlatched_bench_equals_in_process_simulation(capsys, scenario):
     out = _bench_cli(capsys, f"run.scenario={scenario}", *EXACT)
     assert out["quantization"] == "exact" and out["cycles"] == len(sim.cycles) == 600
     assert abs(out["ise"] - sim.ise) / sim.ise < 1e-9, (out["ise"], sim.ise)
+    # the drive's own account of the ISE after start-up is the in-process loop's
+    assert abs(out["ise_after_startup"] - sim.ise_after_startup) / sim.ise_after_startup < 1e-9
 
 
 def test_repeated_runs_give_identical_ise(capsys):
@@ -62,8 +64,8 @@ def test_repeated_runs_give_identical_ise(capsys):
 
 def test_wire_with_latency_report(capsys):
     out = _bench_cli(capsys)
-    for key in ("ise", "ise_wire_f32", "wall_s", "sim_s", "cycles", "windows", "deadline_misses", "unacked",
-                "clipped_windows", "frames", "bus_load_pct", "cycle_us", "time_mode", "quantization", "done",
+    for key in ("ise", "ise_after_startup", "ise_wire_f32", "wall_s", "sim_s", "cycles", "windows", "deadline_misses",
+                "unacked", "clipped_windows", "frames", "bus_load_pct", "cycle_us", "time_mode", "quantization", "done",
                 "cpu_steal_ms"):
         assert key in out, key
     assert set(out["frames"]) == {"tx", "rx", "rejected", "lost"}
@@ -75,6 +77,7 @@ def test_wire_with_latency_report(capsys):
     # each cycle: Gains_Seq + Set_Vel_Gains + Cycle_Done, plus the start command
     assert out["frames"]["tx"] == 3 * 600 + 1
     assert math.isfinite(out["ise"]) and out["ise"] > 0
+    assert 0 < out["ise_after_startup"] < out["ise"]
     assert 0 < out["bus_load_pct"] <= 50.0
     assert out["cpu_steal_ms"] is None or 0 <= out["cpu_steal_ms"] <= 1e3 * 2 * out["wall_s"] + 10
 

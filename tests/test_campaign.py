@@ -59,6 +59,15 @@ def test_quick_campaign_outputs(reference):
     assert "CATSCG vs. ATCB/ODE" in md
     # every ISE of the quick campaign is a plausible 0.5 s start-up ISE (not a NaN, not a blow-up)
     assert all(20.0 < v < 40.0 for v in _ise_by_key(out).values())
+    # ise_after_startup beside ise: in every record, and its table over the same runs
+    recs = list(R.load_records(out / R.RUNS_FILE).values())
+    assert all(0 < r["ise_after_startup"] < r["ise"] for r in recs)
+    for cond in ("noc", "doc"):
+        for st in ("catscg", "ode", "oga", "opso"):
+            v = [r["ise_after_startup"] for r in recs if r["condition"] == cond and r["strategy"] == st]
+            assert len(v) == 3
+            assert t["after_startup"][cond][st]["mean"] == pytest.approx(sum(v) / 3, rel=1e-12)
+    assert "ISE after start-up" in md and (out / "ise_after_startup.csv").stat().st_size > 0
 
 
 def _count_lines(path: Path) -> int:

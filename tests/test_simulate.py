@@ -46,8 +46,8 @@ def _cached(runs, capsys, *args) -> dict:
 
 def test_json_keys_and_cycle_count(runs, capsys):
     out = _cached(runs, capsys, "--seed", "1")
-    for key in ("ise", "ise_first_5ms", "wall_s", "sim_s", "cycles", "cycle_us", "evaluations_per_cycle",
-                "final_gains"):
+    for key in ("ise", "ise_first_5ms", "ise_after_startup", "wall_s", "sim_s", "cycles", "cycle_us",
+                "evaluations_per_cycle", "final_gains"):
         assert key in out, key
     assert set(out["cycle_us"]) >= {"p50", "p99", "max"}
     assert (out["motor"], out["condition"], out["strategy"], out["seed"]) == ("bldc", "noc", "catscg", 1)
@@ -61,6 +61,8 @@ def test_json_keys_and_cycle_count(runs, capsys):
     assert 0 < cu["p50"] <= cu["p99"] <= cu["max"]
     assert math.isfinite(out["ise"]) and out["ise"] > 0
     assert 0 < out["ise_first_5ms"] <= out["ise"]
+    # what the tuner controls: a small part of the whole (the saturated start-up is most of it)
+    assert 0 < out["ise_after_startup"] < out["ise"] - out["ise_first_5ms"]
     assert out["wall_s"] > 0
     # gains stay inside the bounds of eq. 25 (kp, ki in [0, 200])
     assert 0 <= out["final_gains"]["kp"] <= 200 and 0 <= out["final_gains"]["ki"] <= 200
@@ -101,6 +103,35 @@ def test_fixed_strategy_has_no_cycles_and_matches_the_plant_kernel(capsys):
     n5 = round(5e-3 / dt)
     ise5 = math.fsum(dt * (r - w) ** 2 for r, w in zip(trace[:n5, 7], trace[:n5, 6], strict=True))
     assert out["ise_first_5ms"] == pytest.approx(ise5, rel=1e-9)
+    # after start-up: from the end of the first tuning period on (50 us + 5 ms: sample 1010)
+    k_s = round((cfg["tuner"]["first_tuning_s"] + cfg["tuner"]["period_s"]) / dt)
+    assert k_s == 1010
+    after = math.fsum(dt * (r - w) ** 2 for r, w in zip(trace[k_s:, 7], trace[k_s:, 6], strict=True))
+    assert out["ise_after_startup"] == pytest.approx(after, rel=1e-9)
+
+
+@pytest.mark.parametrize("duration_s", [0.02, 0.0032])
+def test_ise_after_startup_is_the_ise_less_the_start_up_from_the_trace(duration_s):
+    """An adaptive run (the default tuner): the ISE before first_tuning_s + period_s, summed from
+    the full-rate trace, plus ise_after_startup is the run's ISE; a run shorter than the first
+    tuning period has nothing after start-up."""
+    from hil.simulate import run_closed_loop
+
+    cfg = build_run(seed=2, scenario="doc", sets=[f"scenario.duration_s={duration_s}"])
+    r = run_closed_loop(cfg, decimate=1)
+    tr = r.trace                      # time, then TRACE_COLUMNS: w_true at 7, ref at 8
+    dt = cfg["tuner"]["dt_s"]
+    assert tr.shape[0] == round(duration_s / dt)
+    k_s = round((cfg["tuner"]["first_tuning_s"] + cfg["tuner"]["period_s"]) / dt)
+    sq = [dt * (ref - w) ** 2 for ref, w in zip(tr[:, 8], tr[:, 7], strict=True)]
+    before, after = math.fsum(sq[:k_s]), math.fsum(sq[k_s:])
+    assert r.ise == pytest.approx(before + after, rel=1e-12)
+    assert r.ise_after_startup == pytest.approx(after, rel=1e-9, abs=1e-15)
+    assert r.ise - r.ise_after_startup == pytest.approx(before, rel=1e-12)
+    if duration_s * 1e3 < 5.05:
+        assert r.ise_after_startup == 0.0 and len(r.cycles) == 1
+    else:
+        assert r.ise_after_startup > 0 and len(r.cycles) == 4
 
 
 def test_runs_statistics_match_per_seed_values(runs, capsys):
@@ -112,6 +143,13 @@ def test_runs_statistics_match_per_seed_values(runs, capsys):
     assert s["mean"] == pytest.approx(per.mean(), rel=1e-12)
     assert s["std"] == pytest.approx(per.std(ddof=1), rel=1e-12)   # sample standard deviation
     assert s["min"] == per.min() and s["max"] == per.max()
+    after = np.array(out["ise_after_startup_per_seed"])
+    a = out["ise_after_startup"]
+    assert a["mean"] == pytest.approx(after.mean(), rel=1e-12)
+    assert a["std"] == pytest.approx(after.std(ddof=1), rel=1e-12)
+    assert a["min"] == after.min() and a["max"] == after.max()
+    assert after[0] == _cached(runs, capsys, "--seed", "1")["ise_after_startup"]
+    assert np.all((after > 0) & (after < per))
     # seed 1 of the batch is the single run of seed 1; the seeds give different runs
     assert per[0] == _cached(runs, capsys, "--seed", "1")["ise"]
     assert len(set(per.tolist())) == 3

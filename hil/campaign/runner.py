@@ -334,11 +334,13 @@ def results(camp: Campaign, out_dir: Path) -> list[dict]:
 
 # ------------------------------------------------------------------------------ analysis and outputs
 
-def _matrices(camp: Campaign, recs: list[dict], variant: str) -> tuple[dict, dict]:
-    """({condition: matrix[seed, strategy]} over the seeds that have every strategy, {condition: seeds})."""
+def _matrices(camp: Campaign, recs: list[dict], variant: str, key: str = "ise") -> tuple[dict, dict]:
+    """({condition: matrix[seed, strategy]} of the records' `key` (ise, ise_after_startup) over the seeds
+    that have every strategy, {condition: seeds})."""
     import numpy as np
 
-    by = {(r["condition"], r["strategy"], r["seed"]): r["ise"] for r in recs if r["variant"] == variant}
+    by = {(r["condition"], r["strategy"], r["seed"]): r[key] for r in recs
+          if r["variant"] == variant and r.get(key) is not None}
     groups, seeds = {}, {}
     for cond in camp.conditions:
         ok = [s for s in camp.seeds if all((cond, st, s) in by for st in camp.strategies)]
@@ -355,6 +357,10 @@ def analyse(camp: Campaign, recs: list[dict]) -> dict:
     primary = camp.variants[0]["name"]
     groups, seeds = _matrices(camp, recs, primary)
     out = {"variant": primary, "seeds": seeds, **stats.paper_tables(groups, camp.strategies, camp.alpha)}
+    # what the tuner controls: the ISE from the end of the first tuning period on (rad^2/s)
+    after, _ = _matrices(camp, recs, primary, "ise_after_startup")
+    out["after_startup"] = {cond: {s: stats.descriptive(m[:, j]) for j, s in enumerate(camp.strategies)}
+                            for cond, m in after.items()}
     if len(camp.variants) > 1:
         sweep = []
         for v in camp.variants:
@@ -372,7 +378,7 @@ def analyse(camp: Campaign, recs: list[dict]) -> dict:
             if rows:
                 b = min(rows, key=lambda r: r["ise"])
                 out["baseline"][cond] = {"kp": b["gains"][0], "ki": b["gains"][1], "ise": b["ise"], "seed": b["seed"],
-                                         "grid_runs": len(rows)}
+                                         "ise_after_startup": b.get("ise_after_startup"), "grid_runs": len(rows)}
     return out
 
 
@@ -401,9 +407,10 @@ def write_outputs(camp: Campaign, analysis: dict, out_dir: Path) -> list[str]:
           T.markdown(analysis, camp.strategies, camp.alpha, paper=paper)]
     if "baseline" in analysis:
         md.append("Best fixed PI gains on the same plant (grid over the tuner's bounds):\n")
-        md.append(T._md(["Cond.", "kp", "ki", "ISE", "grid runs"],
-                        [[T._c(c), f"{b['kp']:g}", f"{b['ki']:g}", f"{b['ise']:.4f}", b["grid_runs"]]
-                         for c, b in analysis["baseline"].items()]) + "\n")
+        md.append(T._md(["Cond.", "kp", "ki", "ISE", "ISE after start-up", "grid runs"],
+                        [[T._c(c), f"{b['kp']:g}", f"{b['ki']:g}", f"{b['ise']:.4f}",
+                          "-" if b.get("ise_after_startup") is None else f"{b['ise_after_startup']:.4f}",
+                          b["grid_runs"]] for c, b in analysis["baseline"].items()]) + "\n")
     if "sweep" in analysis:
         md.append("Sweep (mean, std, min, max of the ISE over the seeds):\n")
         md.append(T._md(["variant", "axis", "value (ms)", "Cond.", "Strategy", "mean", "std", "min", "max"],
@@ -411,7 +418,8 @@ def write_outputs(camp: Campaign, analysis: dict, out_dir: Path) -> list[str]:
                           T._c(p["condition"]), T._n(p["strategy"]), f"{p['mean']:.4f}", f"{p['std']:.4f}",
                           f"{p['min']:.4f}", f"{p['max']:.4f}"] for p in analysis["sweep"]]) + "\n")
     (out_dir / "tables.md").write_text("\n".join(x for x in md if x))
-    return ["tables.md", *T.write_csv(analysis, camp.strategies, camp.alpha, out_dir)]
+    return ["tables.md", *T.write_csv(analysis, camp.strategies, camp.alpha, out_dir),
+            *T.write_after_startup_csv(analysis, camp.strategies, out_dir)]
 
 
 def run_campaign(camp: Campaign, out_dir: str | Path | None = None, *, executor: str = "local",

@@ -162,7 +162,47 @@ def markdown(tables: dict, names: list[str], alpha: float, paper: bool = False) 
     parts = []
     for title, header, rows in table_rows(tables, names, alpha, paper).values():
         parts.append(f"{title}\n\n{_md(header, rows)}\n")
+    after = after_startup_rows(tables, names)
+    if after:
+        parts.insert(1, f"{after[0]}\n\n{_md(after[1], after[2])}\n")
     return "\n".join(parts)
+
+
+def after_startup_rows(tables: dict, names: list[str]):
+    """(title, header, rows) of the ISE after start-up (from first_tuning_s + period_s on: what the
+    tuner controls) per condition and strategy, beside the whole ISE's mean; None without it."""
+    after = tables.get("after_startup") or {}
+    if not after:
+        return None
+    header = ["Cond.", "Strategy", "Mean (after start-up)", "STD", "Min", "Max", "Mean (ISE)"]
+    rows = []
+    for cond, d in after.items():
+        best = {f: min(d[s][f] for s in names) for f in ("mean", "std", "min", "max")}
+        whole = tables["descriptive"].get(cond, {})
+        for i, s in enumerate(names):
+            row = [_c(cond) if i == 0 else "", _n(s)]
+            row += [_bold(f"{d[s][f]:.4f}", d[s][f] == best[f]) for f in ("mean", "std", "min", "max")]
+            row.append(f"{whole[s]['mean']:.4f}" if s in whole else "-")
+            rows.append(row)
+    return ("ISE after start-up (rad^2/s, from the end of the first tuning period on: what the tuner controls).",
+            header, rows)
+
+
+def write_after_startup_csv(tables: dict, names: list[str], out_dir: Path) -> list[str]:
+    """ise_after_startup.csv: the rows of after_startup_rows without emphasis; [] without them."""
+    after = after_startup_rows(tables, names)
+    if after is None:
+        return []
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(after[1])
+    last = ""
+    for r in after[2]:
+        r = [str(x).replace("**", "") for x in r]
+        last = r[0] = r[0] or last
+        w.writerow(r)
+    (out_dir / "ise_after_startup.csv").write_text(buf.getvalue())
+    return ["ise_after_startup.csv"]
 
 
 def write_csv(tables: dict, names: list[str], alpha: float, out_dir: Path) -> list[str]:

@@ -6,16 +6,19 @@ Examples:
   hil bench --config configs/bench/socketcan-vcan0.yaml --json                # a drive already on vcan0
   hil bench --config ... --set link.quantization=exact --set link.model_latency=false
 
-The JSON has ise (the drive's ground-truth metrics), wall_s, sim_s, cycles, deadline_misses,
-late_effects (gains that took effect after their modelled arrival: real time only), frames (tx,
-rx, rejected, lost), bus_load_pct (worst-case stuffing), cycle_us (p50, p99, max) and cpu_steal_ms
-(CPU time the hypervisor took from this machine during the run; null off Linux).
+The JSON has ise (the drive's ground-truth metrics), ise_after_startup (rad^2/s from the end of
+the first tuning period on, from the drive's own summary: only with --spawn-drive, else null),
+wall_s, sim_s, cycles, deadline_misses, late_effects (gains that took effect after their
+modelled arrival: real time only), frames (tx, rx, rejected, lost), bus_load_pct (worst-case
+stuffing), cycle_us (p50, p99, max) and cpu_steal_ms (CPU time the hypervisor took from this
+machine during the run; null off Linux).
 Exit 0 when the scenario completed; 1 when the drive is lost; 2 on a bad config.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import tempfile
 from pathlib import Path
@@ -45,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
 
     sets = list(args.sets) + ([f"run.seed={args.seed}"] if args.seed is not None else [])
     bench = load_bench(args.config, sets)
-    drive = None
+    drive = drive_out = None
     drive_process = args.spawn_drive and bench["bus"]["interface"] != "virtual"   # else a thread logging here
     log_path = None
     if args.drive_log:
@@ -67,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         host = Host(bench, bus, recorder=recorder)
         if args.spawn_drive:
-            drive, _ = spawn_drive(bench, args.config, sets, log_path)
+            drive, drive_out = spawn_drive(bench, args.config, sets, log_path)
         try:
             host.attach()
             host.start()
@@ -78,7 +81,9 @@ def run(args: argparse.Namespace) -> int:
         out = host.summary()
     finally:
         bus.shutdown()
-        _reap(drive)
+        drive_summary = _reap(drive, drive_out)
+        if "out" in locals():
+            out["ise_after_startup"] = _ise_after_startup(drive_summary, drive_out)
         if recorder is not None and not recorder.closed:
             if "out" in locals():
                 out["log"] = args.record
@@ -91,7 +96,8 @@ def run(args: argparse.Namespace) -> int:
         log_path.unlink(missing_ok=True)   # the run went well: no temp file left behind
     emit(out, args.json, [
         f"bench {out['time_mode']} ({out['quantization']}): ISE {out['ise']:.4f} over {out['sim_s']} s "
-        f"in {out['wall_s']:.2f} s",
+        f"in {out['wall_s']:.2f} s" + (f" (after start-up: {out['ise_after_startup']:.4f})"
+                                        if out["ise_after_startup"] is not None else ""),
         f"  cycles {out['cycles']}  deadline misses {out['deadline_misses']}  bus load {out['bus_load_pct']:.1f} %",
         f"  frames tx {out['frames']['tx']} rx {out['frames']['rx']} rejected {out['frames']['rejected']} "
         f"lost {out['frames']['lost']}",
@@ -101,14 +107,31 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _reap(drive) -> None:
+def _reap(drive, drive_out: dict | None) -> dict | None:
+    """Wait for a spawned drive; its summary (Drive.summary: a thread's, or the JSON line a
+    firmware-sim process prints last), None when there is none."""
     if drive is None:
-        return
+        return None
     if hasattr(drive, "join"):
         drive.join(10)
-        return
+        return (drive_out or {}).get("summary")
     try:
-        drive.wait(10)
+        text, _ = drive.communicate(timeout=10)
     except Exception:
         drive.kill()
-        drive.wait()
+        drive.communicate()
+        return None
+    lines = (text or "").strip().splitlines()
+    try:
+        return json.loads(lines[-1]) if lines else None
+    except json.JSONDecodeError:
+        return None
+
+
+def _ise_after_startup(drive_summary: dict | None, drive_out: dict | None) -> float | None:
+    """The drive's true ISE from the end of the first tuning period on (rad^2/s), from its summary;
+    for a drive in this process, from its runner if its summary does not carry it."""
+    value = (drive_summary or {}).get("ise_after_startup")
+    if value is None and drive_out and "drive" in drive_out and drive_summary is not None:
+        value = drive_out["drive"].runner.ise_after_startup
+    return value

@@ -2,7 +2,7 @@
 
 Examples:
   hil simulate --motor bldc --strategy catscg --condition noc --seed 1 --json
-  hil simulate --condition doc --runs 30 --json          # seeds 1..30: mean, std, min, max ISE
+  hil simulate --condition doc --runs 30 --json          # seeds 1..30: mean, std, min, max ISE and ise_after_startup
   hil simulate --strategy fixed --kp 50 --ki 200         # the untuned PI loop
   hil simulate --set tuner.horizon_s=1e-3 --set tuner.prediction.constraint=saturate
 """
@@ -82,7 +82,8 @@ def run(args: argparse.Namespace) -> int:
         cu = out["cycle_us"]
         emit(out, args.json, [
             f"{out['motor']} {out['condition']} {out['strategy']} seed {out['seed']}",
-            f"  ISE          {out['ise']:.4f} rad^2/s (first 5 ms: {out['ise_first_5ms']:.4f})",
+            f"  ISE          {out['ise']:.4f} rad^2/s (first 5 ms: {out['ise_first_5ms']:.4f}; "
+            f"after start-up: {out['ise_after_startup']:.4f})",
             f"  cycles       {out['cycles']}  cycle us p50 {cu['p50']:.0f}  p99 {cu['p99']:.0f}  max {cu['max']:.0f}",
             f"  final gains  kp {out['final_gains']['kp']:.3f}  ki {out['final_gains']['ki']:.3f}",
             f"  wall         {out['wall_s']:.3f} s for {out['sim_s']:.3f} s simulated",
@@ -95,21 +96,25 @@ def run(args: argparse.Namespace) -> int:
     for seed in tqdm(range(first, first + args.runs), desc="runs", unit="run", file=sys.stderr,
                      disable=not sys.stderr.isatty()):
         runs.append(_one(args, seed))
-    ise = np.array([r["ise"] for r in runs])
     p99 = np.array([r["cycle_us"]["p99"] for r in runs])
     out = {
         "motor": runs[0]["motor"], "condition": runs[0]["condition"], "strategy": runs[0]["strategy"],
         "seeds": [r["seed"] for r in runs], "runs": len(runs),
-        "ise": {"mean": float(ise.mean()), "std": float(ise.std(ddof=1)) if len(ise) > 1 else 0.0,
-                "min": float(ise.min()), "max": float(ise.max())},
-        "ise_per_seed": ise.tolist(),
+    }
+    for key in ("ise", "ise_after_startup"):   # rad^2/s: mean, sample std, min, max over the seeds
+        v = np.array([r[key] for r in runs])
+        out[key] = {"mean": float(v.mean()), "std": float(v.std(ddof=1)) if len(v) > 1 else 0.0,
+                    "min": float(v.min()), "max": float(v.max())}
+        out[f"{key}_per_seed"] = v.tolist()
+    out.update({
         "wall_s": float(sum(r["wall_s"] for r in runs)),
         "cycle_us_p99_max": float(p99.max()),
-    }
-    s = out["ise"]
+    })
+    s, a = out["ise"], out["ise_after_startup"]
     emit(out, args.json, [
         f"{out['motor']} {out['condition']} {out['strategy']}: {out['runs']} runs "
         f"(seeds {first}..{first + args.runs - 1})",
         f"  ISE mean {s['mean']:.4f}  std {s['std']:.4f}  min {s['min']:.4f}  max {s['max']:.4f}",
+        f"  after start-up mean {a['mean']:.4f}  std {a['std']:.4f}  min {a['min']:.4f}  max {a['max']:.4f}",
     ])
     return 0

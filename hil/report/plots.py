@@ -154,7 +154,7 @@ def report(log: Log, out_dir: str | Path) -> dict:
         ax.legend()
         save(fig, "bus_load.png")
     md = ["# Run report", "", f"record: `{log.path}`" + (" (truncated)" if log.truncated else ""), ""]
-    for k in ("ise", "cycles", "deadline_misses", "bus_load_pct", "wall_s", "sim_s"):
+    for k in ("ise", "ise_after_startup", "cycles", "deadline_misses", "bus_load_pct", "wall_s", "sim_s"):
         if k in summary:
             md.append(f"- {k}: {summary[k]}")
     if "cycle_us" in summary:
