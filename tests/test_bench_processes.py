@@ -3,6 +3,12 @@
 module creates (scripts/netns-bus.sh) and deletes, so that no multicast reaches a real interface.
 
 Needs root and `ip netns`; skipped otherwise. About 45 s.
+
+No test here judges the machine's speed: a run must complete and its counters agree, whatever the
+load; timeouts are hang guards (HANG_S), never speed checks. How well real time holds (deadline
+misses, late effects, lag) is measured by benchmarks/bench_realtime.py; the real-time protocol
+itself (held, late and missing answers, the watchdog) is tested with known delays in
+tests/test_realtime_protocol.py.
 """
 
 from __future__ import annotations
@@ -14,11 +20,12 @@ import signal
 import subprocess
 import sys
 import time
-from datetime import datetime
 from pathlib import Path
 
 import pytest
 import yaml
+
+from hil.config import load_bench
 
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
@@ -26,6 +33,7 @@ NETNS = ROOT / "scripts" / "netns-bus.sh"
 LOCKSTEP = "configs/bench/lockstep-netns.yaml"
 REALTIME = "configs/bench/realtime-netns.yaml"
 DT = 5e-6
+HANG_S = 300.0      # a guard against a hung process, never a speed check
 
 
 def _netns_reason() -> str | None:
@@ -57,7 +65,7 @@ def _cmd(netns: str, *args: str) -> list[str]:
     return [str(NETNS), "exec", netns, *args]
 
 
-def _run(netns: str, *args: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
+def _run(netns: str, *args: str, timeout: float = HANG_S) -> subprocess.CompletedProcess:
     return subprocess.run(_cmd(netns, *args), capture_output=True, text=True, timeout=timeout, cwd=ROOT)
 
 
@@ -81,12 +89,7 @@ def _bench(netns: str, config: str, *sets: str) -> dict:
     return _json(r.stdout)
 
 
-def _log_time(line: str) -> float:
-    """Unix time of a logging line ('2025-01-01 12:00:00,123 ...', local time)."""
-    return datetime.strptime(line[:23], "%Y-%m-%d %H:%M:%S,%f").timestamp()
-
-
-def _wait_for_line(path: Path, needle: str, timeout: float = 30.0) -> str:
+def _wait_for_line(path: Path, needle: str, timeout: float = HANG_S) -> str:
     t_end = time.monotonic() + timeout
     while time.monotonic() < t_end:
         if path.exists():
@@ -108,19 +111,20 @@ def _stop(*procs: subprocess.Popen) -> None:
     for p in procs:
         if p.poll() is None:
             p.kill()
-        p.communicate(timeout=10)
+        p.communicate(timeout=HANG_S)
 
 
 # ------------------------------------------------------------------------------------------ lockstep
 
 @pytest.mark.parametrize("scenario", ["noc", "doc"])
-def test_lockstep_end_to_end_is_fast_and_repeatable(netns, scenario):
+def test_lockstep_end_to_end_is_repeatable(netns, scenario):
+    # lockstep waits for every answer: however slow the machine, all 600 cycles, no miss, same ISE
+    # (how fast lockstep runs against real time is benchmarks/bench_wire_vs_simulate.py's question)
     a = _bench(netns, LOCKSTEP, f"run.scenario={scenario}")
     b = _bench(netns, LOCKSTEP, f"run.scenario={scenario}")
     for out in (a, b):
         assert out["done"] and out["cycles"] == 600 and out["sim_s"] == 3.0
         assert out["frames"]["lost"] == 0 and out["deadline_misses"] == 0
-        assert out["wall_s"] <= 3.0, f"host wall time {out['wall_s']:.2f} s for a 3 s lockstep run"
     assert a["ise"] == b["ise"]
 
 
@@ -129,57 +133,50 @@ def test_lockstep_across_processes_equals_in_process(netns):
     a = _bench(netns, LOCKSTEP, "run.scenario=doc")
     r = subprocess.run([str(BIN / "hil"), "bench", "--config", "configs/bench/lockstep-virtual.yaml", "--spawn-drive",
                         "--json", "--set", "run.scenario=doc", "--set", f"bus.channel=procs-{os.getpid()}"],
-                       capture_output=True, text=True, timeout=60, cwd=ROOT)
+                       capture_output=True, text=True, timeout=HANG_S, cwd=ROOT)
     assert r.returncode == 0, r.stderr
     assert _json(r.stdout)["ise"] == a["ise"]
 
 
 # ------------------------------------------------------------------------------------------ real time
 
-def _realtime_ok(out: dict) -> bool:
-    return out["deadline_misses"] == 0 and out["unacked"] == 0 and out["frames"]["lost"] == 0
-
-
-REALTIME_ATTEMPTS = 3
-STALL_MS = 3.0      # an answer takes ~2 ms of the 5 ms period: a longer stop of either process costs a deadline
-
-
-def _machine_stalls() -> dict:
-    r = subprocess.run([sys.executable, "benchmarks/machine_stalls.py", "--over-ms", str(STALL_MS)],
-                       capture_output=True, text=True, timeout=120, cwd=ROOT)
+def test_realtime_run_over_the_netns_bus_completes_with_consistent_counters(netns, tmp_path):
+    """One real-time DOC run, drive and host as two processes: what holds whatever the machine's
+    speed. The drive never waits in real time, so it runs the whole scenario and sends every
+    window; each window the host received is answered (tuned, or kept when clipped), and each set
+    of gains the host sent is either acknowledged or counted as a deadline miss; a late one is
+    counted as a late effect, one past the period as a miss too. No gains outside the drive's
+    limits are ever applied. (The watchdog, on the wall clock in real time, gets a timeout no
+    stall can reach: its behaviour is tests/test_realtime_protocol.py's.)"""
+    sets = ["link.watchdog_timeout_s=60"]
+    drive = _firmware_sim(netns, REALTIME, tmp_path / "drive.log", *sets)
+    try:
+        r = _run(netns, str(BIN / "hil"), "bench", "--config", REALTIME, "--json",
+                 *(a for x in sets for a in ("--set", x)))
+        d_out, d_err = drive.communicate(timeout=HANG_S)
+    finally:
+        _stop(drive)
     assert r.returncode == 0, r.stderr
-    return json.loads(r.stdout)
-
-
-def test_realtime_doc_meets_its_deadlines(netns):
-    # Real time on a shared virtual machine: the hypervisor can stop a process for milliseconds
-    # (this 2-core VM stops two busy processes for up to 10 ms, 15 times in 3 s, while one runs
-    # undisturbed: benchmarks/machine_stalls.py), and a run may then miss a deadline whatever the
-    # bench does. So a run may be repeated; and when every run missed, the machine is probed: one
-    # that stops two busy processes for longer than STALL_MS cannot judge 5 ms deadlines (skip,
-    # with the numbers), one that does not fails the bench.
-    tries = []
-    for _ in range(REALTIME_ATTEMPTS):
-        out = _bench(netns, REALTIME)
-        tries.append({k: out[k] for k in ("deadline_misses", "unacked", "late_effects", "cycle_us", "cpu_steal_ms")}
-                     | {"lost": out["frames"]["lost"]})
-        if _realtime_ok(out):
-            break
-    else:
-        lost_or_unacked = any(t["lost"] or t["unacked"] for t in tries)
-        stalls = _machine_stalls()
-        if stalls["over"] and not lost_or_unacked:
-            pytest.skip(f"this machine stops busy processes for up to {stalls['max_ms']} ms ({stalls['over']} "
-                        f"times over {STALL_MS} ms in {stalls['seconds']} s; hypervisor steal "
-                        f"{stalls['cpu_steal_ms']} ms): real-time deadlines cannot be judged here; runs: {tries}")
-        pytest.fail(f"deadline misses / lost frames in {REALTIME_ATTEMPTS} real-time runs on a machine whose "
-                    f"processes run undisturbed ({stalls}): {tries}")
-    assert out["time_mode"] == "realtime" and out["done"]
-    # 600 tuning periods, each window answered; a window with a clipped value is answered
-    # "keep the gains" rather than tuned on (DOC's current spikes at reference steps can clip)
-    assert out["windows"] == 600 and out["cycles"] == 600 - out["clipped_windows"], out
-    assert out["cycle_us"]["p99"] > 0 and out["cycle_us"]["p99"] < 5000.0
+    assert drive.returncode == 0, d_err
+    out, d = _json(r.stdout), _json(d_out)
+    # the drive: the whole scenario, every window, nothing it had to reject, gains inside its limits
+    assert d["started"] and d["samples"] == 600_000 and d["windows"] == 600 and not d["fallback"]
+    assert d["rejected"] == 0 and d["unknown"] == 0
+    limits = load_bench(ROOT / REALTIME, sets)["drive"]
+    (klo, khi), (ilo, ihi) = limits["kp"], limits["ki"]
+    assert klo <= d["final_gains"][0] <= khi and ilo <= d["final_gains"][1] <= ihi
+    # the host: to the end, in real time; every window it got answered
+    assert out["time_mode"] == "realtime" and out["done"] and out["sim_s"] == 3.0
+    assert out["windows"] <= 600 and (out["windows"] == 600 or out["frames"]["lost"] > 0), out
+    assert out["cycles"] == out["windows"] - out["clipped_windows"], out
+    # each set of gains sent: acknowledged by the drive, or unacked (and then a deadline miss)
+    assert d["acks"] <= out["cycles"] and out["unacked"] >= out["cycles"] - d["acks"]
+    assert out["unacked"] <= out["deadline_misses"] <= out["cycles"]
+    # a miss that was acknowledged took effect after the period, so after the modelled arrival too
+    assert out["deadline_misses"] - out["unacked"] <= out["late_effects"] <= out["cycles"] - out["unacked"]
+    assert len(out["cycle_us"]) >= 3 and 0 < out["cycle_us"]["p50"] <= out["cycle_us"]["p99"] <= out["cycle_us"]["max"]
     assert 0 < out["bus_load_pct"] <= 50.0
+    assert out["cpu_steal_ms"] is None or out["cpu_steal_ms"] >= 0
 
 
 # ------------------------------------------------------------------------------------------ failures
@@ -188,32 +185,27 @@ WATCHDOG_S = 0.2
 
 
 def test_host_killed_mid_run_drive_falls_back_and_keeps_regulating(netns, tmp_path):
+    # when, after the kill, the drive falls back is the watchdog's timing, tested with known
+    # silences in tests/test_realtime_protocol.py; here: that a real host's death is noticed at
+    # all and the drive regulates on, to the end of its scenario
     log = tmp_path / "drive.log"
     drive = _firmware_sim(netns, REALTIME, log, f"link.watchdog_timeout_s={WATCHDOG_S}")
     host = _popen(netns, str(BIN / "hil"), "bench", "--config", REALTIME, "--json")
     try:
-        t_start = _log_time(_wait_for_line(log, "start: real-time"))
+        _wait_for_line(log, "start: real-time")
         time.sleep(1.0)
         host.send_signal(signal.SIGKILL)
-        t_kill = time.time()
-        out, err = drive.communicate(timeout=30)
+        out, err = drive.communicate(timeout=HANG_S)
     finally:
         _stop(host, drive)
     assert drive.returncode == 0, err
     s = _json(out)
     assert s["started"] and s["fallback"] is True and s["samples"] == 600_000
-    # fallback within the watchdog timeout of the kill: on the wall clock (the drive's log) ...
-    t_fb = _log_time(_wait_for_line(log, "watchdog: no host frame"))
-    assert WATCHDOG_S - 0.03 <= t_fb - t_kill <= WATCHDOG_S + 0.1, (t_fb - t_kill)
-    # ... and in simulated time, which real time paces to the wall clock from the start, less what
-    # the drive had fallen behind it by then (fallback_lag_ms: when late it shifts its schedule
-    # instead of sprinting; 0.12 s by 1 s into a run, seen in CI on a VM that stops processes)
-    k_kill = (t_kill - t_start - s["fallback_lag_ms"] / 1e3) / DT
-    assert k_kill - 0.03 / DT <= s["fallback_step"] <= k_kill + (WATCHDOG_S + 0.1) / DT, \
-        (s["fallback_step"], k_kill, s["fallback_lag_ms"])
-    # still regulating on the held gains over the ~1.8 s left of DOC (load 1 N m until 2.5 s, noise,
-    # drift, the reference step 100 -> 125 rad/s at 2 s): a working PI loop stays within a few rad/s,
-    # a drive that had stopped would be off by ~100 rad/s
+    assert 0 < s["fallback_step"] < s["samples"]
+    assert "watchdog: no host frame" in log.read_text()
+    # still regulating on the held gains over what is left of DOC after the fallback (load 1 N m
+    # until 2.5 s, noise, drift, the reference step 100 -> 125 rad/s at 2 s): a working PI loop
+    # stays within a few rad/s, a drive that had stopped would be off by ~100 rad/s
     assert s["rms_error_after_fallback"] is not None and s["rms_error_after_fallback"] < 5.0
 
 
@@ -225,7 +217,7 @@ def test_drive_killed_mid_run_host_names_the_silence(netns, tmp_path):
         _wait_for_line(log, "start: real-time")
         time.sleep(0.5)
         drive.send_signal(signal.SIGKILL)
-        out, err = host.communicate(timeout=30)
+        out, err = host.communicate(timeout=HANG_S)
     finally:
         _stop(host, drive)
     assert host.returncode == 1, (out, err)
@@ -246,14 +238,15 @@ def test_tune_stopped_with_sigint_prints_its_summary(netns, tmp_path):
         _wait_for_line(log, "start: real-time")
         time.sleep(1.0)
         tune.send_signal(signal.SIGINT)
-        out, err = tune.communicate(timeout=30)
-        drive.communicate(timeout=30)     # the drive runs out its scenario (in fallback once the host is gone)
+        out, err = tune.communicate(timeout=HANG_S)
+        drive.communicate(timeout=HANG_S)     # the drive runs out its scenario (in fallback once the host is gone)
     finally:
         _stop(tune, drive)
     assert tune.returncode == 0, err
     s = _json(out)
     assert s["stopped_by"] == "SIGINT"
-    assert 50 <= s["cycles"] <= 600 and s["frames"]["lost"] == 0
+    # how many cycles it served in the second it ran is the machine's speed; that they add up is not
+    assert s["cycles"] <= s["windows"] <= 600 and s["cycles"] == s["windows"] - s["clipped_windows"]
     assert "Traceback" not in err
 
 
@@ -296,7 +289,7 @@ def test_tune_refuses_a_stock_odrive(netns):
     fake = _popen(netns, sys.executable, "-c", FAKE_STOCK_ODRIVE, "15", json.dumps(bus))
     try:
         assert fake.stdout.readline().strip() == "ready"
-        r = _run(netns, str(BIN / "hil"), "tune", "--config", REALTIME, "--json", timeout=60)
+        r = _run(netns, str(BIN / "hil"), "tune", "--config", REALTIME, "--json")
     finally:
         _stop(fake)
     assert r.returncode == 3, (r.stdout, r.stderr)

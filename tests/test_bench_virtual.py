@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import threading
 import time
 import uuid
@@ -24,6 +25,7 @@ from hil.simulate import run_closed_loop
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = str(ROOT / "configs/bench/lockstep-virtual.yaml")
 EXACT = ["link.quantization=exact", "link.model_latency=false"]
+HANG_S = 300.0   # guards against a hung drive or host, never a speed check
 
 
 def _channel() -> str:
@@ -79,7 +81,9 @@ def test_wire_with_latency_report(capsys):
     assert math.isfinite(out["ise"]) and out["ise"] > 0
     assert 0 < out["ise_after_startup"] < out["ise"]
     assert 0 < out["bus_load_pct"] <= 50.0
-    assert out["cpu_steal_ms"] is None or 0 <= out["cpu_steal_ms"] <= 1e3 * 2 * out["wall_s"] + 10
+    # steal is CPU time: at most every CPU's for the run's wall time (+ one 10 ms /proc/stat tick each)
+    cpus = os.cpu_count() or 1
+    assert out["cpu_steal_ms"] is None or 0 <= out["cpu_steal_ms"] <= cpus * (1e3 * out["wall_s"] + 10)
 
 
 def test_cpu_steal_is_the_steal_column_of_proc_stat():
@@ -107,17 +111,17 @@ class DriveThread:
 
     def _run(self):
         try:
-            self.summary = self.drive.run(start_timeout_s=10.0)
+            self.summary = self.drive.run(start_timeout_s=HANG_S)
         finally:
             self.bus.shutdown()
 
-    def join(self, timeout: float = 30.0) -> dict:
+    def join(self, timeout: float = HANG_S) -> dict:
         self.thread.join(timeout)
         assert not self.thread.is_alive(), "the drive did not finish"
         return self.summary
 
 
-def _serve(host: Host, until, timeout: float = 10.0) -> None:
+def _serve(host: Host, until, timeout: float = HANG_S) -> None:
     """Drive the host by hand, frame by frame, until until() holds."""
     t_end = time.monotonic() + timeout
     while not until():
@@ -127,7 +131,7 @@ def _serve(host: Host, until, timeout: float = 10.0) -> None:
             host._on_frame(f)
 
 
-def _watch(host: Host, until, timeout: float = 10.0) -> list[P.Frame]:
+def _watch(host: Host, until, timeout: float = HANG_S) -> list[P.Frame]:
     """Read (and send nothing) until until(frame) holds; the frames read."""
     seen = []
     t_end = time.monotonic() + timeout
@@ -149,7 +153,9 @@ ANSWERED = 40    # windows the host answers before it falls silent (the drive is
 
 @pytest.fixture
 def watchdog_bench():
-    return load_bench(CONFIG, [f"bus.channel={_channel()}", "link.answer_timeout_s=0.3"])
+    # lockstep waits answer_timeout_s (wall) for each answer before it falls back: the default 2 s,
+    # not less, so that a host stopped for a while by a busy machine is not taken for a silent one
+    return load_bench(CONFIG, [f"bus.channel={_channel()}"])
 
 
 def _silent_after(bench: dict, answered: int):

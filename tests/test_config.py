@@ -39,7 +39,7 @@ def _header(path: Path) -> dict:
 def _cli(rel: str) -> subprocess.CompletedProcess:
     env = {**os.environ, "COLUMNS": "200"}
     return subprocess.run([str(HIL), "simulate", "--config", rel, "--json"], cwd=ROOT, capture_output=True,
-                          text=True, timeout=120, env=env)
+                          text=True, timeout=300, env=env)
 
 
 @pytest.fixture(scope="module")

@@ -128,25 +128,24 @@ def test_on_arrival_takes_each_window_at_the_instant_and_applies_the_latency_lat
     assert ends == instants and effects == [k + n for k in instants]
 
 
-def test_real_time_holds_early_gains_until_their_instant():
-    """Over the virtual bus the host answers within a millisecond, long before the modelled
-    2.66 ms: the drive holds the gains and applies them at the tuning instant itself. A real-time
-    run in which no answer came late is then the lockstep run, to the last bit."""
-    for _attempt in range(3):   # real time on a shared machine: a late answer now and then
-        host, instants = _bench(["link.gains_take_effect=at_instant", "time_mode=realtime"])
-        if host.summary()["late_effects"] == 0:
-            break
-    lockstep, _ = _bench(["link.gains_take_effect=at_instant"])
-    if host.summary()["late_effects"] == 0:
-        assert host.summary()["ise"] == lockstep.summary()["ise"]
+def test_real_time_never_applies_gains_before_their_instant():
+    """Real time over the virtual bus, host and drive in one process: whatever the machine's speed,
+    no gains take effect before their tuning instant, those on time take it at the instant, and
+    the host's late_effects counts the others. (That early gains are held for their instant, late
+    ones applied on arrival, and that a run with no late answer is the lockstep run, is shown with
+    known delays in tests/test_realtime_protocol.py; how many come late is a benchmark's question.)"""
+    host, instants = _bench(["link.gains_take_effect=at_instant", "time_mode=realtime"])
     n = host.latency_steps
-    ends, effects = _ends_and_effects(host)
-    assert len(ends) >= 55
-    assert all(e - w >= n for w, e in zip(ends, effects, strict=True))         # never before the instant
+    sent, acks = host.result.sent, host.result.acks
+    assert sorted(sent) == list(range(len(instants)))     # the drive sent every window, each was tuned on
+    acked = sorted(set(sent) & set(acks))
+    ends = [sent[s][0] for s in acked]
+    effects = [acks[s][1] for s in acked]
+    assert acked and all(e - w >= n for w, e in zip(ends, effects, strict=True))   # never before the instant
     on_time = [e for w, e in zip(ends, effects, strict=True) if e - w == n]
     first_two = {instants[0] + n, instants[0] + 2 * n}
-    assert len(on_time) >= 0.9 * len(ends) and set(on_time) - first_two <= set(instants)
-    assert host.summary()["late_effects"] == len(ends) - len(on_time)
+    assert set(on_time) - first_two <= set(instants)
+    assert host.summary()["late_effects"] == len(acked) - len(on_time)
 
 
 def test_in_process_loop_follows_the_same_schedule():

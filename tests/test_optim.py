@@ -408,7 +408,8 @@ def test_de_with_too_small_population_is_refused_not_hung():
             print("accepted")
     """)
     try:
-        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=10)
+        # a hang guard, not a speed check: the child's imports alone can take seconds on a busy machine
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     except subprocess.TimeoutExpired:
         pytest.fail("minimize('ode', NP=3) hangs instead of raising ValueError")
     assert out.stdout.startswith("refused:"), out.stdout + out.stderr

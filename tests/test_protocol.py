@@ -34,7 +34,7 @@ def test_dbc_loads_with_cantools_and_passes_cantools_dump():
         "Heartbeat", "Estop", "Set_Axis_State", "Get_Encoder_Estimates", "Set_Input_Vel", "Get_Iq",
         "Clear_Errors", "Set_Vel_Gains", "Bench_Host", "Bench_Drive", "Exact_Sample", "Exact_Metrics"}
     cli = BIN / "cantools"
-    r = subprocess.run([str(cli), "dump", str(DBC)], capture_output=True, text=True, timeout=60)
+    r = subprocess.run([str(cli), "dump", str(DBC)], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     for name in ("Set_Vel_Gains", "Bench_Drive", "Heartbeat"):
         assert f"Name:           {name}" in r.stdout
@@ -306,7 +306,7 @@ def test_fd_frame_is_shorter_per_byte_with_bit_rate_switch():
 
 def test_default_bench_traffic_under_half_a_1mbit_bus():
     r = subprocess.run([str(BIN / "hil"), "budget", "--config", str(ROOT / "configs/bench/lockstep-virtual.yaml"),
-                        "--json"], capture_output=True, text=True, timeout=120, cwd=ROOT)
+                        "--json"], capture_output=True, text=True, timeout=300, cwd=ROOT)
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     assert out["bitrate"] == 1e6 and out["period_s"] == 0.005

@@ -133,7 +133,7 @@ def test_killed_run_leaves_a_readable_truncated_record(tmp_path):
     path = tmp_path / "killed.mcap"
     proc = subprocess.Popen([*HIL, "bench", "--config", BENCH, "--spawn-drive", "--record", str(path)],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT)
-    t_end = time.monotonic() + 60
+    t_end = time.monotonic() + 300   # a hang guard: the record grows at the machine's pace
     while time.monotonic() < t_end and (not path.exists() or path.stat().st_size < 200_000):
         time.sleep(0.05)
     os.kill(proc.pid, signal.SIGKILL)
@@ -166,7 +166,7 @@ def test_cantools_decodes_the_candump_export(bench_log, tmp_path):
     lines = out.read_text().splitlines()[:400]
     dbc = ROOT / "hil/protocol/drive.dbc"
     r = subprocess.run([sys.executable, "-m", "cantools", "decode", str(dbc)], input="\n".join(lines) + "\n",
-                       capture_output=True, text=True, timeout=60)
+                       capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert "Heartbeat(" in r.stdout and "Bench_Drive(" in r.stdout and "Set_Vel_Gains(" in r.stdout
 
