@@ -37,7 +37,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"firmware-sim: config error: {e}", file=sys.stderr)
         return 2
     from firmware_sim.drive import Drive
+    from hil import rtsched
 
+    rtsched.apply(bench.get("realtime", {}).get("drive"), "drive", "firmware-sim")   # affinity, SCHED_FIFO, mlockall
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     try:
         bus = can.Bus(**bench["bus"])

@@ -42,6 +42,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from hil import rtsched
     from hil.bench import Host, open_bus, spawn_drive
     from hil.config import load_bench
     from hil.link import DriveLost
@@ -71,6 +72,9 @@ def run(args: argparse.Namespace) -> int:
         host = Host(bench, bus, recorder=recorder)
         if args.spawn_drive:
             drive, drive_out = spawn_drive(bench, args.config, sets, log_path)
+        # the host's affinity, SCHED_FIFO, memory lock (realtime.host), after the spawn: a child
+        # process would inherit them (the drive's own are realtime.drive, applied by firmware-sim)
+        rtsched.apply(bench.get("realtime", {}).get("host"), "host", "hil bench")
         try:
             host.attach()
             host.start()

@@ -31,12 +31,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from hil import rtsched
     from hil.bench import Host, NotABenchDrive, open_bus
     from hil.config import load_bench
     from hil.link import DriveLost
 
     sets = list(args.sets) + ([f"node_id={args.node_id}"] if args.node_id is not None else [])
     bench = load_bench(args.config, sets)
+    rtsched.apply(bench.get("realtime", {}).get("host"), "host", "hil tune")   # affinity, SCHED_FIFO, mlockall
     stop = threading.Event()
     previous = signal.signal(signal.SIGINT, lambda *_: stop.set())
     bus = open_bus(bench)

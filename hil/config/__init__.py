@@ -383,7 +383,13 @@ LINK = Fields({
              "drive_timeout_s": 2.0, "chunk_s": 5.0e-4, "capture_every_s": 1.0e-3})
 DRIVE_LIMITS = Fields({"kp": Interval(NONNEG), "ki": Interval(NONNEG)},
                       defaults={"kp": [0.0, 200.0], "ki": [0.0, 200.0]})
-BENCH_FIELDS = ("run", "bus", "node_id", "time_mode", "link", "drive")
+# realtime.drive / realtime.host: a Linux rig's real-time settings for each side (hil.rtsched), off by default
+REALTIME_SIDE = Fields({"cpu_affinity": Nullable(Sequence(Number(min=0, integer=True))),
+                        "sched_fifo_priority": Nullable(Number(min=1, max=99, integer=True)),
+                        "lock_memory": Choice(True, False)},
+                       defaults={"cpu_affinity": None, "sched_fifo_priority": None, "lock_memory": False})
+REALTIME = Fields({"drive": REALTIME_SIDE, "host": REALTIME_SIDE}, defaults={"drive": None, "host": None})
+BENCH_FIELDS = ("run", "bus", "node_id", "time_mode", "link", "drive", "realtime")
 
 
 def _bus_section(ref, base: Path | None, file: str) -> tuple[dict, str]:
@@ -447,6 +453,7 @@ def load_bench(path: str | os.PathLike, sets: list[str] | tuple = (), seed: int 
     mode = Choice(*TIME_MODES).check(raw.get("time_mode", "lockstep"), "time_mode", file)
     link = LINK.check(raw.get("link"), "link", file)
     drive = DRIVE_LIMITS.check(raw.get("drive"), "drive", file)
+    realtime = REALTIME.check(raw.get("realtime"), "realtime", file)
     tuner = run["tuner"]
     window_samples = round(tuner["window_s"] / tuner["dt_s"]) + 1
     if link["quantization"] == "wire" and window_samples > 11:
@@ -460,4 +467,5 @@ def load_bench(path: str | os.PathLike, sets: list[str] | tuple = (), seed: int 
                               f"tuning instant, which must stay under the tuning period ({tuner['period_s'] * 1e3:.3g} "
                               "ms); lower link.host_allowance_s or use on_arrival")
     return {"run": run, "bus": bus, "node_id": node, "time_mode": mode, "link": link, "drive": drive,
+            "realtime": realtime,
             "sources": {"bench": file, "bus": bus_source, **run["sources"]}}

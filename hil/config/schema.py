@@ -57,7 +57,8 @@ class Choice(Spec):
 
     def check(self, value, path, file):
         if value not in self.options:
-            raise ConfigError(file, path, f"must be one of {', '.join(self.options)}; got {value!r}")
+            shown = ", ".join(str(o).lower() if isinstance(o, bool) else str(o) for o in self.options)
+            raise ConfigError(file, path, f"must be one of {shown}; got {value!r}")
         return value
 
 
