@@ -56,7 +56,7 @@ def capture_window(condition: str, at_s: float, seed: int = 1):
         n = int(k_l) - k
         trace = np.empty((n, N_TRACE))
         advance_bldc(x, k, n, dt, plant.p_nom, plant.pole_pairs, gains, plant.u_limit, plant.ref_t, plant.ref_v,
-                     plant.scen, plant.drift_amp, plant.drift_omega, plant.noise_seed, trace)
+                     plant.scen, plant.drift_amp, plant.drift_omega, plant.shape, plant.noise_seed, trace)
         k = int(k_l)
         hist = trace[-tuner.n_w:]
         measure_bldc(x, k, plant.scen, plant.noise_seed, meas)

@@ -7,7 +7,9 @@ function of (seed, k, channel)). Each step, at t_k:
   2. u_k = PI(kp, ki) on the measured speed, saturated to +-u_limit,
   3. record y_k, the controller integral, u_k, the true speed and the reference in `trace`,
   4. add dt * (ref_k - w_k)^2 to the ISE (true speed),
-  5. forward-Euler step of the true motor with the scenario's parameters at t_k.
+  5. forward-Euler step of the true motor with the scenario's parameters at t_k:
+     p(t) = p_nom (1 + a cos(w t)) * step(t) * ramp(t) (eq. 33's drift, then the scenario's
+     parameter steps and ramps; see firmware_sim.scenario.pack_shape for the layout).
 """
 
 import math
@@ -45,20 +47,43 @@ def noise(seed, k, channel, amplitude):
 
 
 @nb.njit(cache=True, inline="always")
-def drifted(p_nom, amp, omega, t, i):
-    """Parameter i at time t: p * (1 + amp * cos(omega * t)) (eq. 33)."""
+def shape_factor(shape, t, i):
+    """Step factor times ramp factor of parameter i at time t (s); shape row i as pack_shape lays it:
+    [on, ramp from_s, ramp to_s, ramp factor, step at_s, step factor, ...] (steps padded with at_s inf)."""
+    row = shape[i]
+    f = 1.0
+    for j in range(4, row.shape[0], 2):   # piecewise constant: the last step reached holds
+        if t >= row[j]:
+            f = row[j + 1]
+    t0, t1, fr = row[1], row[2], row[3]
+    if t >= t1:
+        f *= fr
+    elif t > t0:
+        f *= 1.0 + (fr - 1.0) * (t - t0) / (t1 - t0)
+    return f
+
+
+@nb.njit(cache=True, inline="always")
+def drifted(p_nom, amp, omega, shape, t, i):
+    """Parameter i at time t (s): p * (1 + amp * cos(omega * t)) (eq. 33), times its steps and ramp
+    when shape[i, 0] is set (p itself, to the bit, when neither applies)."""
     if amp[i] == 0.0:
-        return p_nom[i]
-    return p_nom[i] * (1.0 + amp[i] * math.cos(omega[i] * t))
+        v = p_nom[i]
+    else:
+        v = p_nom[i] * (1.0 + amp[i] * math.cos(omega[i] * t))
+    if shape[i, 0] != 0.0:
+        v *= shape_factor(shape, t, i)
+    return v
 
 
 @nb.njit(cache=True)
 def advance_bldc(x, k0, n, dt, p_nom, pole_pairs, gains, u_limit, ref_t, ref_v, scen,
-                 drift_amp, drift_omega, seed, trace):
+                 drift_amp, drift_omega, shape, seed, trace):
     """Advance the BLDC closed loop n steps from step k0; x = [theta, w, ia, ib, integral].
 
-    gains = [kp, ki]; p_nom = [b0, J, L, R, km, ke, tau_L]; returns the ISE of these steps
-    (rad^2/s). trace must have at least n rows of N_TRACE columns.
+    gains = [kp, ki]; p_nom = [b0, J, L, R, km, ke, tau_L]; shape: the parameters' steps and ramps
+    (firmware_sim.scenario.pack_shape); returns the ISE of these steps (rad^2/s). trace must have
+    at least n rows of N_TRACE columns.
     """
     kp, ki = gains[0], gains[1]
     p = np.empty(7)
@@ -84,7 +109,7 @@ def advance_bldc(x, k0, n, dt, p_nom, pole_pairs, gains, u_limit, ref_t, ref_v, 
         trace[j, 7] = ref
         ise += dt * (ref - x[1]) ** 2
         for i in range(7):
-            p[i] = drifted(p_nom, drift_amp, drift_omega, t, i)
+            p[i] = drifted(p_nom, drift_amp, drift_omega, shape, t, i)
         if scen[_LOAD_ON] <= t <= scen[_LOAD_OFF]:
             p[6] += scen[_LOAD_TQ]
         bldc.theta_from_physical(p, th)
@@ -107,7 +132,7 @@ def measure_bldc(x, k, scen, seed, out):
 
 @nb.njit(cache=True)
 def advance_dc(x, k0, n, dt, p_nom, gains, u_limit, open_loop_v, ref_t, ref_v, scen,
-               drift_amp, drift_omega, seed, trace):
+               drift_amp, drift_omega, shape, seed, trace):
     """Advance the DC drive n steps from step k0; x = [ia, w, integral].
 
     Speed control (PI on measured speed) when open_loop_v is NaN, else the constant armature
@@ -138,7 +163,7 @@ def advance_dc(x, k0, n, dt, p_nom, gains, u_limit, open_loop_v, ref_t, ref_v, s
         trace[j, 7] = ref
         ise += dt * (ref - x[1]) ** 2
         for i in range(6):
-            p[i] = drifted(p_nom, drift_amp, drift_omega, t, i)
+            p[i] = drifted(p_nom, drift_amp, drift_omega, shape, t, i)
         if scen[_LOAD_ON] <= t <= scen[_LOAD_OFF]:
             p[5] += scen[_LOAD_TQ]
         dia, dw = dc.rates(x[0], x[1], u, p)

@@ -81,9 +81,9 @@ class PlantRunner:
         p = self.plant
         if p.kind == "bldc":
             return advance_bldc(self.x, self.k, n, self.dt, p.p_nom, p.pole_pairs, self.gains, p.u_limit, p.ref_t,
-                                p.ref_v, p.scen, p.drift_amp, p.drift_omega, p.noise_seed, self._trace)
+                                p.ref_v, p.scen, p.drift_amp, p.drift_omega, p.shape, p.noise_seed, self._trace)
         return advance_dc(self.x, self.k, n, self.dt, p.p_nom, self.gains, p.u_limit, self.open_loop_v, p.ref_t,
-                          p.ref_v, p.scen, p.drift_amp, p.drift_omega, p.noise_seed, self._trace)
+                          p.ref_v, p.scen, p.drift_amp, p.drift_omega, p.shape, p.noise_seed, self._trace)
 
     def advance_to(self, k_target: int) -> None:
         """Integrate up to (not including) sample k_target under the current gains."""

@@ -1,4 +1,4 @@
-"""NOC / DOC scenarios packed into the arrays the plant kernels take."""
+"""Scenarios (NOC, DOC and the others under configs/scenarios) packed into the arrays the plant kernels take."""
 
 from __future__ import annotations
 
@@ -23,6 +23,7 @@ class Plant:
     scen: np.ndarray          # [load N m, load on s, load off s, noise theta, w, ia, ib]
     drift_amp: np.ndarray
     drift_omega: np.ndarray   # rad/s
+    shape: np.ndarray         # (n_params, 4 + 2 S): each parameter's steps and ramp (pack_shape)
     noise_seed: np.uint64
     x0: np.ndarray            # initial true state
 
@@ -51,6 +52,7 @@ class Plant:
             u_limit=float(motor["u_limit_V"]) if motor["u_limit_V"] is not None else float("inf"),
             ref_t=np.array(ref["times_s"], dtype=np.float64), ref_v=np.array(ref["speeds_rad_s"], dtype=np.float64),
             scen=scen, drift_amp=amp, drift_omega=omega,
+            shape=pack_shape(names, scenario.get("steps") or {}, scenario.get("ramps") or {}),
             noise_seed=np.uint64((seed * 0x2545F4914F6CDD1D + 0x5851F42D4C957F2D) % 2**64), x0=x0,
         )
 
@@ -58,3 +60,28 @@ class Plant:
         """Reference speed (rad/s) at times t (s)."""
         idx = np.searchsorted(self.ref_t, t, side="right") - 1
         return self.ref_v[np.clip(idx, 0, None)]
+
+
+def pack_shape(names: tuple[str, ...], steps: dict, ramps: dict) -> np.ndarray:
+    """Each parameter's steps and ramp as one row: [on, ramp from_s, ramp to_s, ramp factor, then
+    (at_s, factor) per step, padded with (inf, 1)]; on = 0 and factor 1 where the scenario has none.
+
+    steps: {name: [{at_s, factor}, ...]} (at_s increasing: each factor holds from its at_s on);
+    ramps: {name: {from_s, to_s, factor}} (1 up to from_s, linear to factor at to_s, then held).
+    """
+    width = max((len(v) for v in steps.values()), default=0)
+    out = np.zeros((len(names), 4 + 2 * width))
+    out[:, 1:4] = (np.inf, np.inf, 1.0)
+    out[:, 4::2] = np.inf
+    out[:, 5::2] = 1.0
+    for name in set(steps) | set(ramps):
+        if name not in names:
+            raise ValueError(f"scenario steps/ramps name {name!r}: not a parameter of this motor ({', '.join(names)})")
+        i = names.index(name)
+        out[i, 0] = 1.0
+        if name in ramps:
+            r = ramps[name]
+            out[i, 1:4] = (r["from_s"], r["to_s"], r["factor"])
+        for j, s in enumerate(steps.get(name, ())):
+            out[i, 4 + 2 * j:6 + 2 * j] = (s["at_s"], s["factor"])
+    return out

@@ -380,7 +380,8 @@ def _advance(plant, x, k0, n, gains=GAINS, trace=None):
     if trace is None:
         trace = np.empty((n, N_TRACE))
     ise = advance_bldc(x, k0, n, DT, plant.p_nom, plant.pole_pairs, gains, plant.u_limit, plant.ref_t,
-                       plant.ref_v, plant.scen, plant.drift_amp, plant.drift_omega, plant.noise_seed, trace)
+                       plant.ref_v, plant.scen, plant.drift_amp, plant.drift_omega, plant.shape,
+                       plant.noise_seed, trace)
     return ise, trace
 
 

@@ -98,7 +98,7 @@ def test_fixed_strategy_has_no_cycles_and_matches_the_plant_kernel(capsys):
     trace = np.empty((n, N_TRACE))
     ise = advance_bldc(x, 0, n, dt, plant.p_nom, plant.pole_pairs, np.array([kp, ki]), plant.u_limit,
                        plant.ref_t, plant.ref_v, plant.scen, plant.drift_amp, plant.drift_omega,
-                       plant.noise_seed, trace)
+                       plant.shape, plant.noise_seed, trace)
     assert out["ise"] == pytest.approx(ise, rel=1e-9)
     n5 = round(5e-3 / dt)
     ise5 = math.fsum(dt * (r - w) ** 2 for r, w in zip(trace[:n5, 7], trace[:n5, 6], strict=True))

@@ -58,6 +58,9 @@ DC_MOTOR = Fields({
 }, defaults={"u_limit_V": 250.0, "initial_state": None, "ranges": None, "default_scenario": None})
 
 DRIFT_KEYS = ("b0", "J", "L", "R", "km", "ke", "Ra", "La", "Bm", "K")
+FACTOR = Number(gt=0, max=10)   # a parameter's multiplier: positive (the model divides by J, L, ...)
+STEP = Fields({"at_s": NONNEG, "factor": FACTOR})
+RAMP = Fields({"from_s": NONNEG, "to_s": NONNEG, "factor": FACTOR})
 SCENARIO = Fields({
     "name": _Str(),
     "duration_s": POS,
@@ -67,7 +70,10 @@ SCENARIO = Fields({
     "noise": Fields({"theta_rad": NONNEG, "speed_rad_s": NONNEG, "current_A": NONNEG},
                     defaults={"theta_rad": 0.0, "speed_rad_s": 0.0, "current_A": 0.0}),
     "drift": MapOf(DRIFT_KEYS, Fields({"amplitude": Number(min=0, max=0.9), "omega_rad_s": NONNEG})),
-}, defaults={"load": None, "noise": None, "drift": None})
+    # p(t) = p (1 + a cos(w t)) * step(t) * ramp(t): each factor 1 where the scenario names none
+    "steps": MapOf(DRIFT_KEYS, Sequence(STEP)),    # factor from at_s on (the last step reached holds)
+    "ramps": MapOf(DRIFT_KEYS, RAMP),              # 1 up to from_s, linear to factor at to_s, then held
+}, defaults={"load": None, "noise": None, "drift": None, "steps": None, "ramps": None})
 
 STRATEGIES = ("catscg", "ode", "oga", "opso", "fixed")
 OPTIMIZER_NAMES = ("code", "ode", "oga", "opso", "coa", "rcoa", "grcoa")
@@ -192,6 +198,16 @@ def validate_scenario(raw, file="") -> dict:
         raise ConfigError(file, "scenario.reference.times_s", "must be strictly increasing")
     if s["load"]["end_s"] < s["load"]["start_s"]:
         raise ConfigError(file, "scenario.load", "end_s must be >= start_s")
+    for name, steps in s["steps"].items():
+        for i in range(1, len(steps)):
+            if steps[i]["at_s"] <= steps[i - 1]["at_s"]:
+                raise ConfigError(file, f"scenario.steps.{name}[{i}].at_s",
+                                  f"must be after the previous step's at_s ({steps[i - 1]['at_s']} s), "
+                                  f"got {steps[i]['at_s']}")
+    for name, r in s["ramps"].items():
+        if r["to_s"] <= r["from_s"]:
+            raise ConfigError(file, f"scenario.ramps.{name}.to_s",
+                              f"must be after from_s ({r['from_s']} s), got {r['to_s']}")
     return s
 
 
@@ -347,12 +363,13 @@ MOTOR_PARAMS = {"bldc": ("b0", "J", "L", "R", "km", "ke"), "dc": ("Ra", "La", "B
 
 
 def _check_drift(motor: dict, scenario: dict, file: str) -> None:
-    """Drift may only name parameters of the run's motor kind."""
+    """Drift, steps and ramps may only name parameters of the run's motor kind."""
     names = MOTOR_PARAMS[motor["kind"]]
-    for key in scenario["drift"]:
-        if key not in names:
-            raise ConfigError(file, f"scenario.drift.{key}",
-                              f"not a parameter of a {motor['kind']} motor; drift applies to {', '.join(names)}")
+    for section in ("drift", "steps", "ramps"):
+        for key in scenario.get(section) or {}:
+            if key not in names:
+                raise ConfigError(file, f"scenario.{section}.{key}",
+                                  f"not a parameter of a {motor['kind']} motor; {section} apply to {', '.join(names)}")
 
 
 # ---------------------------------------------------------------------------- bench configs
