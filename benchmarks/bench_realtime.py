@@ -1,0 +1,227 @@
+"""Does real time hold on this machine? N real-time runs of a bench config over the netns bus.
+
+Each run is `hil bench --config CONFIG --spawn-drive --json` (the drive emulator and the host as
+two processes over python-can's udp_multicast) inside a network namespace this script creates
+with scripts/netns-bus.sh and deletes at the end (needs root and iproute2's `ip netns`). Right
+after the runs, benchmarks/machine_stalls.py probes the machine (two busy processes for a few
+seconds: how long it stops them), so that a bad run can be told from a bad minute.
+
+  python benchmarks/bench_realtime.py                                     # 10 runs of realtime-netns.yaml
+  python benchmarks/bench_realtime.py --runs 3
+  python benchmarks/bench_realtime.py --config configs/bench/lockstep-netns.yaml --set time_mode=realtime
+  python benchmarks/bench_realtime.py --set realtime.drive.cpu_affinity=[1] --set realtime.host.cpu_affinity=[0]
+
+Prints ONE JSON object: the machine (lscpu's model name, CPUs, kernel), the config and overrides,
+per run: deadline_misses, late_effects (count and % of cycles), unacked, frames lost, cycles,
+cycle_us p50/p99/max, cpu_steal_ms (hypervisor steal during the run), wall_s and, when the bench
+JSON carries them, drive {lag_ms {p50, p99, max}, overruns, cpu_pct} and host {cpu_pct}; then
+machine_stalls (the probe's JSON) and a summary: the worst of each figure over the runs and how
+many runs met issue 12's targets (0 misses, 0 lost, late effects <= 1 % of cycles, drive lag
+p99 <= 1 ms and max <= 5 ms, drive CPU <= 25 % of a core; a target whose figure the bench does
+not report is left out and named in summary.unreported). A progress line per run on stderr.
+Exit 0 when every run completed, 1 when one failed (its error is in the JSON), 2 without root or
+`ip netns`. The machine may be shared: say so with the numbers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+BIN = Path(sys.executable).parent
+NETNS = ROOT / "scripts" / "netns-bus.sh"
+DEFAULT_CONFIG = "configs/bench/realtime-netns.yaml"
+RUN_TIMEOUT_S = 600.0     # a hang guard per run
+# issue 12's "what it must show", per run
+TARGETS = {"deadline_misses": 0, "frames_lost": 0, "late_effects_pct": 1.0, "drive_lag_p99_ms": 1.0,
+           "drive_lag_max_ms": 5.0, "drive_cpu_pct": 25.0}
+
+
+def machine() -> dict:
+    model = None
+    try:
+        out = subprocess.run(["lscpu"], capture_output=True, text=True, timeout=30).stdout
+        model = next((line.split(":", 1)[1].strip() for line in out.splitlines()
+                      if line.lower().startswith("model name")), None)
+    except (OSError, subprocess.SubprocessError):
+        pass
+    return {"model_name": model or platform.processor() or None, "cpus": os.cpu_count(),
+            "kernel": platform.release(), "python": platform.python_version()}
+
+
+def netns_problem() -> str | None:
+    if os.geteuid() != 0:
+        return "network namespaces need root (ip netns add)"
+    if shutil.which("ip") is None:
+        return "iproute2's `ip` is not installed"
+    r = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True)
+    if r.returncode != 0:
+        return f"`ip netns` is unavailable: {r.stderr.strip()}"
+    return None
+
+
+def _pct(part, whole) -> float | None:
+    return None if part is None or not whole else round(100.0 * part / whole, 3)
+
+
+def one_run(netns: str, config: str, sets: list[str]) -> dict:
+    """One `hil bench --spawn-drive --json` in the namespace: its figures, or its error."""
+    cmd = [str(NETNS), "exec", netns, str(BIN / "hil"), "bench", "--config", config, "--spawn-drive", "--json"]
+    for s in sets:
+        cmd += ["--set", s]
+    t0 = time.monotonic()
+    try:
+        r = subprocess.run(cmd, capture_output=True, text=True, timeout=RUN_TIMEOUT_S, cwd=ROOT)
+    except subprocess.TimeoutExpired:
+        return {"error": f"no result within {RUN_TIMEOUT_S:.0f} s"}
+    lines = r.stdout.strip().splitlines()
+    if r.returncode != 0 or not lines:
+        return {"error": f"exit {r.returncode}: {r.stderr.strip()[-2000:]}"}
+    out = json.loads(lines[-1])
+    cycles = out.get("cycles")
+    cyc = out.get("cycle_us") or {}
+    row = {
+        "deadline_misses": out.get("deadline_misses"),
+        "late_effects": out.get("late_effects"),
+        "late_effects_pct": _pct(out.get("late_effects"), cycles),
+        "unacked": out.get("unacked"),
+        "frames_lost": (out.get("frames") or {}).get("lost"),
+        "cycles": cycles,
+        "windows": out.get("windows"),
+        "cycle_us": {k: cyc.get(k) for k in ("p50", "p99", "max")},
+        "cpu_steal_ms": out.get("cpu_steal_ms"),
+        "wall_s": out.get("wall_s"),
+        "run_s": round(time.monotonic() - t0, 3),
+        "done": out.get("done"),
+        "time_mode": out.get("time_mode"),
+    }
+    drive = out.get("drive")   # the drive's real-time figures, where the bench reports them
+    if isinstance(drive, dict):
+        lag = drive.get("lag_ms") if isinstance(drive.get("lag_ms"), dict) else {}
+        row["drive"] = {"lag_ms": {k: lag.get(k) for k in ("p50", "p99", "max")} if lag else None,
+                        "overruns": drive.get("overruns"), "cpu_pct": drive.get("cpu_pct")}
+    host = out.get("host")
+    if isinstance(host, dict):
+        row["host"] = {"cpu_pct": host.get("cpu_pct")}
+    return row
+
+
+def progress(i: int, n: int, row: dict) -> str:
+    if "error" in row:
+        return f"run {i}/{n}: FAILED: {row['error'].splitlines()[-1] if row['error'] else ''}"
+    d = row.get("drive") or {}
+    lag = d.get("lag_ms") or {}
+    parts = [f"misses {row['deadline_misses']}", f"late {row['late_effects']} ({row['late_effects_pct']} %)",
+             f"lost {row['frames_lost']}",
+             f"cycle p50/p99 {_us(row['cycle_us']['p50'])}/{_us(row['cycle_us']['p99'])} us",
+             f"steal {row['cpu_steal_ms']} ms"]
+    if d:
+        parts.append(f"drive lag p99/max {lag.get('p99')}/{lag.get('max')} ms, cpu {d.get('cpu_pct')} %")
+    if row.get("host"):
+        parts.append(f"host cpu {row['host'].get('cpu_pct')} %")
+    return f"run {i}/{n}: " + ", ".join(parts)
+
+
+def _us(v) -> str:
+    return "?" if v is None else f"{v:.0f}"
+
+
+def _worst(values) -> float | None:
+    vals = [v for v in values if v is not None]
+    return max(vals) if vals else None
+
+
+def figures(row: dict) -> dict:
+    """The run's figures named as in TARGETS (None: not reported)."""
+    d = row.get("drive") or {}
+    lag = d.get("lag_ms") or {}
+    return {"deadline_misses": row.get("deadline_misses"), "frames_lost": row.get("frames_lost"),
+            "late_effects_pct": row.get("late_effects_pct"), "drive_lag_p99_ms": lag.get("p99"),
+            "drive_lag_max_ms": lag.get("max"), "drive_cpu_pct": d.get("cpu_pct")}
+
+
+def summary(rows: list[dict]) -> dict:
+    ok = [r for r in rows if "error" not in r]
+    figs = [figures(r) for r in ok]
+    unreported = sorted(k for k in TARGETS if all(f[k] is None for f in figs)) if figs else sorted(TARGETS)
+    met = sum(all(f[k] is not None and f[k] <= t for k, t in TARGETS.items() if k not in unreported) for f in figs)
+    return {
+        "runs": len(rows), "completed": len(ok),
+        "max_deadline_misses": _worst(r["deadline_misses"] for r in ok),
+        "total_deadline_misses": sum(r["deadline_misses"] or 0 for r in ok),
+        "max_late_effects": _worst(r["late_effects"] for r in ok),
+        "max_late_effects_pct": _worst(r["late_effects_pct"] for r in ok),
+        "max_unacked": _worst(r["unacked"] for r in ok),
+        "max_frames_lost": _worst(r["frames_lost"] for r in ok),
+        "max_cycle_p50_us": _worst(r["cycle_us"]["p50"] for r in ok),
+        "max_cycle_p99_us": _worst(r["cycle_us"]["p99"] for r in ok),
+        "max_cpu_steal_ms": _worst(r["cpu_steal_ms"] for r in ok),
+        "max_drive_lag_p99_ms": _worst(f["drive_lag_p99_ms"] for f in figs),
+        "max_drive_lag_max_ms": _worst(f["drive_lag_max_ms"] for f in figs),
+        "max_drive_overruns": _worst((r.get("drive") or {}).get("overruns") for r in ok),
+        "max_drive_cpu_pct": _worst(f["drive_cpu_pct"] for f in figs),
+        "max_host_cpu_pct": _worst((r.get("host") or {}).get("cpu_pct") for r in ok),
+        "targets": TARGETS,
+        "unreported": unreported,
+        "runs_meeting_targets": met,
+    }
+
+
+def stalls(seconds: float) -> dict:
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from machine_stalls import stalls as probe
+
+    return probe(seconds=seconds, processes=2, over_ms=3.0)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="bench_realtime.py", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--config", default=DEFAULT_CONFIG, metavar="FILE",
+                    help=f"bench config over the netns bus (default {DEFAULT_CONFIG})")
+    ap.add_argument("--runs", type=int, default=10, metavar="N", help="real-time runs (default 10)")
+    ap.add_argument("--set", dest="sets", action="append", default=[], metavar="PATH=VALUE",
+                    help="passed to each `hil bench` (e.g. time_mode=realtime on lockstep-netns.yaml)")
+    ap.add_argument("--stall-seconds", type=float, default=3.0, metavar="S",
+                    help="how long machine_stalls.py probes after the runs (default 3; 0: skip)")
+    args = ap.parse_args(argv)
+    if args.runs < 1:
+        ap.error("--runs must be at least 1")
+    problem = netns_problem()
+    if problem:
+        print(f"bench_realtime.py: {problem}", file=sys.stderr)
+        return 2
+    ns = f"hilrt{os.getpid()}"
+    up = subprocess.run([str(NETNS), "up", ns], capture_output=True, text=True)
+    if up.returncode != 0:
+        print(f"bench_realtime.py: cannot create network namespace {ns}: {up.stderr.strip()}", file=sys.stderr)
+        return 2
+    rows: list[dict] = []
+    try:
+        t0 = time.time()
+        for i in range(1, args.runs + 1):
+            row = one_run(ns, args.config, args.sets)
+            rows.append(row)
+            print(progress(i, args.runs, row), file=sys.stderr, flush=True)
+        probe = stalls(args.stall_seconds) if args.stall_seconds > 0 else None
+        t1 = time.time()
+    finally:
+        subprocess.run([str(NETNS), "down", ns], capture_output=True, text=True)
+    result = {"benchmark": "bench_realtime", "machine": machine(), "config": args.config, "sets": args.sets,
+              "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(t0)), "seconds": round(t1 - t0, 1),
+              "runs": rows, "machine_stalls": probe, "summary": summary(rows)}
+    json.dump(result, sys.stdout)
+    sys.stdout.write("\n")
+    return 0 if all("error" not in r for r in rows) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
