@@ -54,12 +54,16 @@ class Drive:
         self.instants = [int(k) for k in tuning_steps(self.tuner, self.runner.n_steps)]
         self.period_steps = round(self.tuner["period_s"] / dt)
         self.hb_steps = max(1, round(self.link["heartbeat_period_s"] / dt))
+        self.enc_steps = max(1, round(self.link["encoder_period_s"] / dt))
+        # periodic duties (frames in, watchdog, encoder estimates) every tick_steps samples
+        self.tick_steps = math.gcd(self.hb_steps, self.enc_steps)
         self.latency_steps = self._latency_steps() if self.link["model_latency"] else 0
         self.schedule = cycle_schedule(self.instants, self.latency_steps,
                                        self.link["gains_take_effect"] == "at_instant")
         self.hold_until: int | None = None   # real time: held gains take effect at this sample
-        # real time, at_instant: (window seq, effect sample) of the windows sent and not yet
-        # answered (Cycle_Done); gains answer the oldest, and wait for its effect sample
+        # real time: (window seq, effect sample) of the windows sent and not yet answered
+        # (Cycle_Done); gains answer the oldest, and wait for its effect sample (with on_arrival,
+        # the capture sample itself: they act on arrival)
         self.unanswered: deque[tuple[int, int]] = deque(maxlen=8)
         self.state = P.IDLE
         self.axis_error = 0
@@ -79,6 +83,9 @@ class Drive:
         self.lag_s = 0.0     # real time: how far simulated time has fallen behind the wall clock (s)
         self.fallback_lag_s: float | None = None   # lag_s when the drive entered fallback
         self.ise_at_fallback = 0.0
+        self.realtime: dict | None = None   # real time: lag_ms {p50, p99, max}, overruns, behind_ms
+        self.cpu_s = 0.0                     # CPU time of the drive's thread over the scenario (s)
+        self.run_wall_s = 0.0                # wall time of the scenario (s)
 
     # ------------------------------------------------------------------ timing model
     def _latency_steps(self) -> int:
@@ -90,10 +97,15 @@ class Drive:
         self.bus.send(self.codec.encode(name, signals))
         self.counters["tx"] += 1
 
-    def send_heartbeat(self) -> None:
+    def send_heartbeat(self, encoder: bool = True) -> None:
+        """ODrive's Heartbeat (with `encoder`: then its Encoder Estimates)."""
         self.send("Heartbeat", {"Axis_Error": self.axis_error, "Axis_State": self.state, "Motor_Error_Flag": 0,
                                 "Encoder_Error_Flag": 0, "Controller_Error_Flag": int(self.fallback),
                                 "Trajectory_Done_Flag": int(self.done)})
+        if encoder:
+            self.send_encoder_estimates()
+
+    def send_encoder_estimates(self) -> None:
         x = self.runner.x
         pp = self.runner.plant.pole_pairs
         self.send("Get_Encoder_Estimates", {"Pos_Estimate": float(x[0] / pp / TWO_PI),
@@ -318,11 +330,17 @@ class Drive:
         """Heartbeat while idle until the host asks for closed loop (or open loop); False on timeout."""
         t_end = time.monotonic() + timeout_s
         hb = self.link["heartbeat_period_s"]
+        next_hb = time.monotonic()
         while self.state == P.IDLE:
-            if time.monotonic() > t_end:
+            now = time.monotonic()
+            if now > t_end:
                 return False
-            self.send_heartbeat()
-            self.poll(hb)
+            if now >= next_hb:
+                self.send_heartbeat(encoder=False)   # idle: nothing moves, the heartbeat says so
+                next_hb = max(next_hb + hb, now)
+            # (a frame, our own echo on udp_multicast included, ends the wait early: the heartbeat
+            # keeps its period all the same)
+            self.poll(max(0.0, min(next_hb, t_end) - time.monotonic()))
         self.last_host_step = 0
         self.last_host_wall = time.monotonic()
         return True
@@ -333,6 +351,7 @@ class Drive:
         if not self.wait_for_start(start_timeout_s):
             log.error("no start command within %.1f s", start_timeout_s)
             return self.summary(time.perf_counter() - t0, started=False)
+        cpu0, wall0 = time.thread_time(), time.perf_counter()
         log.info("start: %s mode, %d samples, %d tuning instants, answer latency %d samples, gains take effect %s",
                  "lockstep" if self.lockstep else "real-time", self.runner.n_steps, len(self.instants),
                  self.latency_steps, self.link["gains_take_effect"])
@@ -342,6 +361,8 @@ class Drive:
             self._run_lockstep()
         else:
             self._run_realtime()
+        self.cpu_s = time.thread_time() - cpu0
+        self.run_wall_s = time.perf_counter() - wall0
         self.state = P.IDLE
         self.done = True
         self.send_metrics()
@@ -363,7 +384,7 @@ class Drive:
         from firmware_sim.plant import measure_dc
 
         for k in range(0, r.n_steps + 1, every):
-            self._advance_with_heartbeats(k)
+            self._advance_with_periodic(k)
             measure_dc(r.x, r.k, r.plant.scen, r.plant.noise_seed, meas)
             rows.append((0.0, meas[1], meas[0], 0.0, 0.0))   # theta, w, ia, ib, integral (window layout)
             if len(rows) == P.MAX_CLASSIC_SAMPLES or k + every > r.n_steps:
@@ -377,21 +398,32 @@ class Drive:
                 rows = []
                 self.poll(0.0)
 
-    def _advance_with_heartbeats(self, k_target: int) -> None:
+    def _advance_with_periodic(self, k_target: int) -> None:
+        """Integrate to k_target in chunks between the periodic duties (lockstep, open loop)."""
         r = self.runner
         k_target = min(k_target, r.n_steps)   # the runner stops at n_steps: a later target never comes
+        tick = self.tick_steps
         while r.k < k_target:
-            nxt = min(k_target, (r.k // self.hb_steps + 1) * self.hb_steps)
-            r.advance_to(nxt)
-            if r.k % self.hb_steps == 0:
-                self.send_heartbeat()
-                self.poll(0.0)
-                self.check_watchdog()
+            r.advance_to(min(k_target, (r.k // tick + 1) * tick))
+            self._periodic_duties()
+
+    def _periodic_duties(self) -> None:
+        """On a tick: heartbeats every heartbeat_period_s, encoder estimates every encoder_period_s,
+        then frames in and the watchdog."""
+        k = self.runner.k
+        if k % self.tick_steps:
+            return
+        if k % self.hb_steps == 0:
+            self.send_heartbeat(encoder=False)
+        if k % self.enc_steps == 0:
+            self.send_encoder_estimates()
+        self.poll(0.0)
+        self.check_watchdog()
 
     def _run_lockstep(self) -> None:
         r = self.runner
         for k_capture, k_effect in self.schedule:
-            self._advance_with_heartbeats(k_capture)
+            self._advance_with_periodic(k_capture)
             self.poll(0.0)
             self.check_watchdog()
             if self.state != P.CLOSED_LOOP:
@@ -399,14 +431,14 @@ class Drive:
             self._metrics_due()
             seq = self.send_window()
             self.awaited = seq   # its answer may come while we simulate on to the modelled arrival
-            self._advance_with_heartbeats(k_effect)
+            self._advance_with_periodic(k_effect)
             if not self.fallback:
                 self._await_answer(seq)
             if self.pending is not None:
                 self._apply_pending()
                 if r.k - k_capture > self.period_steps:
                     self.counters["deadline_misses"] += 1
-        self._advance_with_heartbeats(r.n_steps)
+        self._advance_with_periodic(r.n_steps)
 
     def _await_answer(self, seq: int) -> None:
         t_end = time.monotonic() + self.link["answer_timeout_s"]
@@ -423,43 +455,58 @@ class Drive:
             self.awaited = None
 
     def _run_realtime(self) -> None:
+        """Pace simulated time to the wall clock, never waiting for the host. The plant advances in
+        one numba call to the next event (a window to send, the effect sample of the oldest
+        unanswered window, a periodic tick, the end); the drive sleeps until the wall clock reaches
+        it and only then acts: sends the window, or takes the gains that arrived meanwhile, so
+        gains that arrive before their effect sample's wall time act at that sample. While an
+        answer is overdue it looks at the bus every chunk_s, so that late gains act on arrival."""
         r = self.runner
         chunk = max(1, round(self.link["chunk_s"] / self.dt))
+        tick = self.tick_steps
         events = iter(self.schedule)
         k_next, k_effect = next(events, (-1, -1))
         at_instant = self.link["gains_take_effect"] == "at_instant"
         self._warm_window()
         t0 = time.monotonic()
         overruns = 0
-        max_lag = 0.0
+        lags = []    # per event: how far the wall clock had passed its simulated time (s)
         while not r.done:
             self.poll(0.0)
             self.check_watchdog()
-            target = min(r.k + chunk, k_next if k_next >= 0 else r.n_steps, r.n_steps)
+            target = min(k_next if k_next >= 0 else r.n_steps, (r.k // tick + 1) * tick, r.n_steps)
             if self.pending is not None and self.hold_until is not None:
                 target = min(target, max(self.hold_until, r.k))
-            self._advance_with_heartbeats(target)
-            if self.pending is not None and self.hold_until is not None and r.k >= self.hold_until:
-                self._apply_pending()      # held for its effect sample
-            if r.k == k_next:
-                if self.state == P.CLOSED_LOOP:
-                    self._metrics_due()
-                    seq = self.send_window()
-                    if at_instant:
-                        self.unanswered.append((seq, k_effect))
-                k_next, k_effect = next(events, (-1, -1))
+            elif self.unanswered and not self.fallback:
+                k_due = self.unanswered[0][1]
+                target = min(target, k_due if k_due > r.k else r.k + chunk)
+            r.advance_to(target)
             delay = t0 + r.k * self.dt - time.monotonic()
+            lags.append(max(0.0, -delay))
             if delay > 0:
                 time.sleep(delay)
             elif delay < -self.link["chunk_s"]:
                 # late: shift the schedule instead of sprinting to catch up, so that simulated
                 # samples keep standing for wall time (a host answer is never "late" by our lag)
                 overruns += 1
-                max_lag = max(max_lag, -delay)
                 self.lag_s -= delay
                 t0 -= delay
+            self._periodic_duties()
+            if self.pending is not None and self.hold_until is not None and r.k >= self.hold_until:
+                self._apply_pending()      # held for its effect sample
+            if r.k == k_next:
+                if self.state == P.CLOSED_LOOP:
+                    self._metrics_due()
+                    seq = self.send_window()
+                    self.unanswered.append((seq, k_effect if at_instant else r.k))
+                k_next, k_effect = next(events, (-1, -1))
+        lag_ms = np.array(lags or [0.0]) * 1e3
+        self.realtime = {"lag_ms": {"p50": round(float(np.percentile(lag_ms, 50)), 3),
+                                    "p99": round(float(np.percentile(lag_ms, 99)), 3),
+                                    "max": round(float(lag_ms.max()), 3)},
+                         "overruns": overruns, "behind_ms": round(self.lag_s * 1e3, 3)}
         self.counters["overruns"] = overruns
-        self.counters["max_lag_ms"] = round(max_lag * 1e3, 3)
+        self.counters["max_lag_ms"] = self.realtime["lag_ms"]["max"]
 
     def _warm_window(self) -> None:
         """Encode one window unsent, so the first real one is not slowed by first-call costs."""
@@ -472,8 +519,12 @@ class Drive:
         if self.fallback_step is not None and r.k > self.fallback_step:
             # RMS speed error (rad/s) while regulating on the held gains
             after = math.sqrt((r.ise - self.ise_at_fallback) / ((r.k - self.fallback_step) * self.dt))
-        return {"started": started, "ise": r.ise, "samples": r.k, "sim_s": round(r.k * self.dt, 9),
+        return {"started": started, "ise": r.ise, "ise_after_startup": r.ise_after_startup, "samples": r.k,
+                "sim_s": round(r.k * self.dt, 9),
                 "wall_s": wall_s, "fallback": self.fallback, "fallback_step": self.fallback_step,
                 "rms_error_after_fallback": after, "lag_ms": round(self.lag_s * 1e3, 3),
                 "fallback_lag_ms": None if self.fallback_lag_s is None else round(self.fallback_lag_s * 1e3, 3),
-                "latency_steps": self.latency_steps, "final_gains": r.gains.tolist(), **self.counters}
+                "latency_steps": self.latency_steps, "final_gains": r.gains.tolist(),
+                "cpu_s": round(self.cpu_s, 4),
+                "cpu_pct": round(100.0 * self.cpu_s / self.run_wall_s, 1) if self.run_wall_s else None,
+                "realtime": self.realtime, **self.counters}

@@ -110,6 +110,7 @@ class Host:
         self.result = HostResult()
         self.gains_seq = 0
         self.t_start = None
+        self.cpu_start = 0.0
         self.steal_start: float | None = None
 
     def attach(self) -> P.Frame:
@@ -124,6 +125,7 @@ class Host:
         self.link.start_heartbeat(self.link_cfg["host_heartbeat_period_s"])
         self.link.send("Set_Axis_State", {"Axis_Requested_State": P.CLOSED_LOOP})
         self.t_start = time.perf_counter()
+        self.cpu_start = time.process_time()
         self.steal_start = cpu_steal_s()
 
     def run(self, stop: threading.Event | None = None, require_windows_s: float | None = None) -> HostResult:
@@ -206,14 +208,19 @@ class Host:
     def summary(self) -> dict:
         res = self.result
         wall = time.perf_counter() - self.t_start if self.t_start else 0.0
+        cpu = time.process_time() - self.cpu_start if self.t_start else 0.0
         misses = 0
         unacked = 0
         late = 0
+        refused = 0
         for seq, (end, *_g) in res.sent.items():
             ack = res.acks.get(seq)
             if ack is None:
                 unacked += 1
                 misses += 1
+                continue
+            if ack[0] != P.ACK_APPLIED:   # refused (fallback, bounds): no effect, early or late
+                refused += 1
                 continue
             late += ack[1] - end > self.latency_steps
             if ack[1] - end > self.period_steps:
@@ -231,6 +238,7 @@ class Host:
             "deadline_misses": misses,
             "late_effects": late,     # gains that took effect after their modelled arrival (the lead)
             "unacked": unacked,
+            "refused": refused,       # gains the drive acknowledged without applying them (fallback)
             "clipped_windows": res.clipped_windows,
             "frames": {"tx": self.link.counters["tx"], "rx": self.link.counters["rx"],
                        "rejected": self.link.counters["rejected"] + res.drive_rejected, "lost": lost},
@@ -240,6 +248,8 @@ class Host:
             "quantization": self.link_cfg["quantization"],
             "done": res.done,
             "cpu_steal_ms": self._steal_ms(),
+            # CPU time of this process over the run (s), and as % of one core
+            "host": {"cpu_s": round(cpu, 4), "cpu_pct": round(100.0 * cpu / wall, 1) if wall else None},
         }
 
     def _steal_ms(self) -> float | None:

@@ -170,7 +170,7 @@ def test_early_answers_are_held_for_their_effect_sample_and_real_time_equals_loc
     assert sorted(eff) == list(range(60))
     for i, (capture, effect) in enumerate(schedule):
         assert rt.ends()[i] == capture
-        assert rt.line.released[i] < effect          # the answer came early ...
+        assert rt.line.released[i] <= effect          # the answer came in time ...
         assert eff[i] == (P.ACK_APPLIED, effect)     # ... and was held for its effect sample
     h = rt.host.summary()
     assert h["late_effects"] == 0 and h["deadline_misses"] == 0 and h["unacked"] == 0
@@ -205,9 +205,10 @@ def test_late_answers_apply_on_arrival_and_the_host_counts_late_effects_and_miss
     for i, (capture, effect) in enumerate(rig.drive.schedule):
         delay = delays[i % 4]
         got = rig.line.released[i]
-        # delivered at the drive's first poll at or after its due sample: within one chunk
+        # delivered at the drive's first poll at or after its due sample: an early answer by its
+        # effect sample (the drive looks at the bus there), a late one within a chunk of its arrival
         assert rig.line.queued_at[i] == capture == ends[i]
-        assert capture + delay <= got < capture + delay + chunk
+        assert capture + delay <= got <= (effect if delay == early else capture + delay + chunk - 1)
         result, k = eff[i]
         assert result == P.ACK_APPLIED
         if delay == early:
@@ -289,13 +290,16 @@ def test_watchdog_falls_back_at_host_silence_holds_the_gains_and_recovers_after_
                and hb["Axis_State"] == P.CLOSED_LOOP for _k, hb in fault)
     assert all(hb["Axis_Error"] == 0 and hb["Controller_Error_Flag"] == 0 for _k, hb in clear)
     # gains held for an effect sample past the fallback are dropped with it, never applied nor
-    # acknowledged; the refused ones were acknowledged. The host counts every unacknowledged set of
-    # gains, lost or dropped, as a deadline miss
-    dropped_held = {i for i, (_c, e) in enumerate(rig.drive.schedule) if rig.line.released.get(i, N_STEPS) < k_fb < e}
-    assert len(dropped_held) == 1
+    # acknowledged (whether one is held then depends on where the drive's polls fall: at most one);
+    # the refused ones were acknowledged. The host counts every unacknowledged set of gains, lost
+    # or dropped, as a deadline miss
+    dropped_held = {i for i, (_c, e) in enumerate(rig.drive.schedule)
+                    if rig.line.released.get(i, N_STEPS) <= k_fb < e and i not in eff}
+    assert len(dropped_held) <= 1
     assert set(rig.host.result.sent) - set(eff) == rig.line.dropped | dropped_held
     h = rig.host.summary()
-    assert h["unacked"] == len(rig.line.dropped) + 1 == h["deadline_misses"] and h["late_effects"] == 0
+    assert h["unacked"] == len(rig.line.dropped) + len(dropped_held) == h["deadline_misses"]
+    assert h["late_effects"] == 0
 
 
 class Bare:

@@ -10,8 +10,11 @@ The JSON has ise (the drive's ground-truth metrics), ise_after_startup (rad^2/s 
 the first tuning period on, from the drive's own summary: only with --spawn-drive, else null),
 wall_s, sim_s, cycles, deadline_misses, late_effects (gains that took effect after their
 modelled arrival: real time only), frames (tx, rx, rejected, lost), bus_load_pct (worst-case
-stuffing), cycle_us (p50, p99, max) and cpu_steal_ms (CPU time the hypervisor took from this
-machine during the run; null off Linux).
+stuffing), cycle_us (p50, p99, max), cpu_steal_ms (CPU time the hypervisor took from this
+machine during the run; null off Linux), host {cpu_pct} (this process's CPU over the run, % of
+one core, less a drive thread's) and, with --spawn-drive, drive {cpu_pct, lag_ms {p50, p99,
+max}, overruns, behind_ms} (its real-time figures: how far the wall clock ran ahead of its
+simulated time at its events; lag null in lockstep).
 Exit 0 when the scenario completed; 1 when the drive is lost; 2 on a bad config.
 """
 
@@ -93,6 +96,11 @@ def run(args: argparse.Namespace) -> int:
                 out["log"] = args.record
                 recorder.summary(out)
             recorder.finish()
+    if drive_summary:
+        out["drive"] = drive_figures(drive_summary)
+        if not drive_process:   # the drive was a thread of this process: its CPU is not the host's
+            out["host"]["cpu_s"] = round(out["host"]["cpu_s"] - drive_summary.get("cpu_s", 0.0), 4)
+            out["host"]["cpu_pct"] = round(100.0 * out["host"]["cpu_s"] / out["wall_s"], 1) if out["wall_s"] else None
     out["config"] = args.config
     if args.drive_log:
         out["drive_log"] = args.drive_log
@@ -106,9 +114,20 @@ def run(args: argparse.Namespace) -> int:
         f"  frames tx {out['frames']['tx']} rx {out['frames']['rx']} rejected {out['frames']['rejected']} "
         f"lost {out['frames']['lost']}",
         f"  cycle us p50 {out['cycle_us']['p50']:.0f}  p99 {out['cycle_us']['p99']:.0f}  "
-        f"max {out['cycle_us']['max']:.0f}",
+        f"max {out['cycle_us']['max']:.0f}  host CPU {out['host']['cpu_pct']} %",
+        *([f"  drive CPU {out['drive']['cpu_pct']} %  lag ms {out['drive']['lag_ms']}  "
+           f"overruns {out['drive']['overruns']}"] if "drive" in out else []),
     ])
     return 0
+
+
+def drive_figures(summary: dict) -> dict:
+    """The spawned drive's own figures: CPU (% of one core over its scenario) and, in real time,
+    how far the wall clock ran ahead of its simulated time (lag_ms p50 / p99 / max over its events,
+    overruns, behind_ms: the schedule shifts in all); null lag in lockstep."""
+    rt = summary.get("realtime") or {}
+    return {"cpu_pct": summary.get("cpu_pct"), "lag_ms": rt.get("lag_ms"), "overruns": rt.get("overruns"),
+            "behind_ms": rt.get("behind_ms")}
 
 
 def _reap(drive, drive_out: dict | None) -> dict | None:

@@ -39,7 +39,8 @@ def traffic(bench: dict, fd: bool = False) -> dict:
         per["Capture header + end"] = (2, 8, False, False)
     per["Gains_Seq + Set_Vel_Gains + Cycle_Done"] = (3, 8, False, False)
     per["Gains_Ack"] = (1, 8, False, False)
-    per["Heartbeat + Encoder_Estimates"] = (2 * period / link["heartbeat_period_s"], 8, False, False)
+    per["Heartbeat + Encoder_Estimates"] = (period / link["heartbeat_period_s"] + period / link["encoder_period_s"],
+                                            8, False, False)
     per["Host_Heartbeat"] = (period / link["host_heartbeat_period_s"], 8, False, False)
     per["Metrics"] = (1 / link["metrics_every"], 8, False, False)
     return per

@@ -63,6 +63,9 @@ def run(args: argparse.Namespace) -> int:
     emit(out, args.json, [
         f"tuned node {bench['node_id']}: {out['cycles']} cycles, deadline misses {out['deadline_misses']}, "
         f"stopped by {out['stopped_by']}",
-        f"  last ISE reported {out['ise']}  cycle us p99 {out['cycle_us']['p99']:.0f}",
+        f"  last ISE reported {out['ise']}  cycle us p50 {out['cycle_us']['p50']:.0f} "
+        f"p99 {out['cycle_us']['p99']:.0f} max {out['cycle_us']['max']:.0f}",
+        f"  late effects {out['late_effects']}  frames lost {out['frames']['lost']}  "
+        f"host CPU {out['host']['cpu_pct']} % of a core  hypervisor steal {out['cpu_steal_ms']} ms",
     ])
     return 0

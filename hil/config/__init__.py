@@ -384,6 +384,7 @@ LINK = Fields({
     "gains_take_effect": Choice("at_instant", "on_arrival"),
     "host_allowance_s": NONNEG,
     "heartbeat_period_s": POS,
+    "encoder_period_s": POS,
     "metrics_every": Number(min=1, integer=True),
     "host_heartbeat_period_s": POS,
     "watchdog_timeout_s": POS,
@@ -394,7 +395,7 @@ LINK = Fields({
     "capture_every_s": POS,
 }, defaults={"bitrate": 1_000_000, "data_bitrate": None, "quantization": "wire", "model_latency": True,
              "latency_compensation": "transients", "gains_take_effect": "at_instant",
-             "host_allowance_s": 5.0e-4, "heartbeat_period_s": 0.02, "metrics_every": 10,
+             "host_allowance_s": 5.0e-4, "heartbeat_period_s": 0.1, "encoder_period_s": 0.01, "metrics_every": 10,
              "host_heartbeat_period_s": 0.02,
              "watchdog_timeout_s": 0.1, "answer_timeout_s": 2.0, "attach_timeout_s": 10.0,
              "drive_timeout_s": 2.0, "chunk_s": 5.0e-4, "capture_every_s": 1.0e-3})
