@@ -27,7 +27,7 @@ import pytest
 
 from firmware_sim.drive import Drive
 from hil.bench import Host
-from hil.config import load_bench
+from hil.config import LINK, load_bench
 from hil.protocol import codec as P
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -262,7 +262,9 @@ def test_watchdog_falls_back_at_host_silence_holds_the_gains_and_recovers_after_
             marks["clear"] = k
             rig.host.link.send("Clear_Errors")
 
-    rig = Rig(_bench("realtime", "link.heartbeat_period_s=0.02"), plan=lambda i: rig.host.latency_steps // 2,
+    # the host must not clear the fault itself here (link.clear_errors, where the config has it)
+    manual = ["link.clear_errors=never"] if "clear_errors" in LINK.fields else []
+    rig = Rig(_bench("realtime", "link.heartbeat_period_s=0.02", *manual), plan=lambda i: rig.host.latency_steps // 2,
               silent=lambda k: K_SILENT <= k < K_RESUME, on_tick=on_tick)
     s = rig.run()
     k_fb = marks["silent"]
