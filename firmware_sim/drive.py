@@ -18,6 +18,7 @@ fault (Axis_Error 0x800, Controller_Error_Flag) and keeps regulating until Clear
 
 from __future__ import annotations
 
+import binascii
 import logging
 import math
 import time
@@ -26,7 +27,8 @@ from collections import deque
 import can
 import numpy as np
 
-from firmware_sim.runner import PlantRunner, cycle_schedule, tuning_steps
+from firmware_sim.runner import PlantRunner, cycle_schedule, fault_latency_steps, tuning_steps
+from hil.faults import active as fault_layer_active
 from hil.protocol import codec as P
 from hil.protocol.budget import answer_latency_steps
 
@@ -58,8 +60,14 @@ class Drive:
         # periodic duties (frames in, watchdog, encoder estimates) every tick_steps samples
         self.tick_steps = math.gcd(self.hb_steps, self.enc_steps)
         self.latency_steps = self._latency_steps() if self.link["model_latency"] else 0
+        faults = bench.get("faults")
+        # lockstep with injected faults: the drive announces each wait (Lockstep_Await), and the
+        # faults' delay and jitter lengthen each window's answer latency on the simulated clock
+        self.announce_waits = self.lockstep and fault_layer_active(faults)
+        self.fault_extra_steps = fault_latency_steps(faults, len(self.instants), dt) if self.announce_waits else None
         self.schedule = cycle_schedule(self.instants, self.latency_steps,
-                                       self.link["gains_take_effect"] == "at_instant")
+                                       self.link["gains_take_effect"] == "at_instant", self.fault_extra_steps)
+        self.host_gone = False   # lockstep: the last wait for an answer timed out
         self.hold_until: int | None = None   # real time: held gains take effect at this sample
         # real time: (window seq, effect sample) of the windows sent and not yet answered
         # (Cycle_Done); gains answer the oldest, and wait for its effect sample (with on_arrival,
@@ -69,8 +77,11 @@ class Drive:
         self.axis_error = 0
         self.fallback = False
         self.done = False
-        self.armed_seq: int | None = None
+        self.armed: tuple[int, int | None] | None = None   # (Gains_Seq, CRC) for the next gains frame
+        self.numbered = False   # the host numbers its gains (has sent a Gains_Seq)
         self.next_seq = 0
+        self.last_seq: int | None = None        # number of the last gains accepted
+        self.last_answered: int | None = None   # lockstep: the last window answered
         self.pending: tuple[int, float, float] | None = None   # (seq, kp, ki) awaiting its effect step
         self.answered: set[int] = set()      # answered windows among those awaited (at most one)
         self.awaited: int | None = None        # the window whose answer the lockstep loop waits for
@@ -78,7 +89,8 @@ class Drive:
         self.last_host_step = 0
         self.last_host_wall = time.monotonic()
         self.counters = {"rx": 0, "tx": 0, "rejected": 0, "unknown": 0, "ignored": 0, "acks": 0,
-                         "deadline_misses": 0, "windows": 0}
+                         "deadline_misses": 0, "windows": 0, "unpaired_gains": 0, "stale_gains": 0,
+                         "repeated_answers": 0, "lockstep_syncs": 0}
         self.fallback_step: int | None = None
         self.lag_s = 0.0     # real time: how far simulated time has fallen behind the wall clock (s)
         self.fallback_lag_s: float | None = None   # lag_s when the drive entered fallback
@@ -165,8 +177,15 @@ class Drive:
             self.counters["ignored"] += 1      # another node's, or our own echo (udp_multicast)
             return
         self.counters["rx"] += 1
-        self.last_host_step = self.runner.k
-        self.last_host_wall = time.monotonic()
+        # the watchdog is fed by the host's frames; in lockstep not by its heartbeat (sent on the
+        # wall clock, it means nothing in simulated time) nor by a Lockstep_Sync (sent by the bench)
+        if not (f.name == "Lockstep_Sync" or (self.lockstep and f.name == "Bench_Host"
+                                              and f.signals.get("Host_Mux") == P.HOST_HEARTBEAT)):
+            self.last_host_step = self.runner.k
+            self.last_host_wall = time.monotonic()
+        if self.armed is not None and f.name not in ("Set_Vel_Gains", "Exact_Gains") and not (
+                f.name == "Bench_Host" and f.signals.get("Host_Mux") in (P.HOST_HEARTBEAT, P.HOST_GAINS_SEQ)):
+            self.armed = None    # a Gains_Seq numbers only the gains frame right after it
         if frame.is_remote_frame and f.name not in self._REQUESTS:
             self.reject(P.BAD_VALUE, frame, f"remote frame for {f.name}: a command carries data")
             return
@@ -182,24 +201,51 @@ class Drive:
         self.reject(P.UNKNOWN_ID, f.raw, f"{f.name} is not a command")
 
     def _on_set_vel_gains(self, f: P.Frame) -> None:
-        self._set_gains(f, f.signals["Vel_Gain"], f.signals["Vel_Integrator_Gain"])
+        self._gains_frame(f, f.signals["Vel_Gain"], f.signals["Vel_Integrator_Gain"])
 
     def _on_exact_gains(self, f: P.Frame) -> None:
-        self._set_gains(f, f.signals["X_Kp"], f.signals["X_Ki"])
+        self._gains_frame(f, f.signals["X_Kp"], f.signals["X_Ki"])
 
-    def _set_gains(self, f: P.Frame, kp: float, ki: float) -> None:
-        seq = self.armed_seq if self.armed_seq is not None else self.next_seq
-        self.armed_seq = None
-        self.next_seq = (seq + 1) & 0xFFFF
+    def _gains_frame(self, f: P.Frame, kp: float, ki: float) -> None:
+        """Check a gains frame, then number it: with the Gains_Seq armed just before it; for a host
+        that never numbers its gains (ODrive's layout alone), the previous number plus one. Once
+        the host numbers them, an unnumbered frame, one whose bytes fail the armed CRC, or one not
+        newer than the last applied (a repeat, or an older answer behind a newer one) is dropped
+        unacknowledged: gains apply at most once and never after newer ones."""
+        armed, self.armed = self.armed, None
         result = P.NOT_FINITE if not P.finite(kp, ki) else 0
         if not result:
             (klo, khi), (ilo, ihi) = self.limits["kp"], self.limits["ki"]
             if not (klo <= kp <= khi and ilo <= ki <= ihi):
                 result = P.OUT_OF_BOUNDS
         if result:
+            seq = armed[0] if armed is not None else self.next_seq
             self.reject(result, f.raw, f"gains kp={kp!r} ki={ki!r} not finite or outside {self.limits}")
             self._ack(seq, P.ACK_NOT_FINITE if result == P.NOT_FINITE else P.ACK_OUT_OF_BOUNDS)
             return
+        if armed is None and self.numbered:
+            self.counters["unpaired_gains"] += 1
+            log.warning("gains frame [%s] without its Gains_Seq: dropped", bytes(f.raw.data).hex())
+            return
+        if armed is None:
+            seq = self.next_seq
+        else:
+            seq, crc = armed
+            if crc is not None and binascii.crc_hqx(bytes(f.raw.data), 0xFFFF) != crc:
+                self.counters["unpaired_gains"] += 1
+                log.warning("gains frame [%s] fails Gains_Seq %d's CRC: dropped", bytes(f.raw.data).hex(), seq)
+                return
+            if self.last_seq is not None and not 0 < (seq - self.last_seq) & 0xFFFF < 0x8000:
+                self.counters["stale_gains"] += 1
+                log.warning("gains %d not newer than %d (a repeat or a reordered answer): dropped", seq, self.last_seq)
+                return
+        self.last_seq = seq
+        self.next_seq = (seq + 1) & 0xFFFF
+        self._set_gains(seq, kp, ki)
+
+    def _set_gains(self, seq: int, kp: float, ki: float) -> None:
+        """Valid, numbered gains: refused in fallback; in lockstep pending for the effect sample;
+        in real time held for it, or applied on arrival."""
         if self.fallback:
             self._ack(seq, P.ACK_NOT_RUNNING)   # held gains until Clear_Errors
             return
@@ -217,7 +263,8 @@ class Drive:
         s = f.signals
         mux = s["Host_Mux"]
         if mux == P.HOST_GAINS_SEQ:
-            self.armed_seq = int(s["Gains_Seq"])
+            self.numbered = True
+            self.armed = (int(s["Gains_Seq"]), int(s["Gains_Crc"]) if s["Gains_Crc_Valid"] else None)
         elif mux == P.HOST_OPEN_LOOP:
             v = s["Open_Loop_Voltage"]
             u_limit = self.runner.plant.u_limit   # inf for an unsaturated source
@@ -228,17 +275,28 @@ class Drive:
             else:
                 self.runner.open_loop_v = float(v)
         elif mux == P.HOST_CYCLE_DONE:
-            seq = int(s["Done_Window_Seq"])
-            if not self.lockstep:   # real time waits for nobody; that window is answered
-                if any(w == seq for w, _k in self.unanswered):
-                    while self.unanswered.popleft()[0] != seq:
-                        pass
-                return
-            if seq != self.awaited:
-                # an answer to a window not sent yet (or long gone) would let a later window pass unanswered
-                self.reject(P.BAD_VALUE, f.raw, f"Cycle_Done for window {seq}, awaiting {self.awaited}")
-                return
-            self.answered.add(seq)
+            self._window_answered(f, int(s["Done_Window_Seq"]))
+
+    def _on_lockstep_sync(self, f: P.Frame) -> None:
+        """The fault layer ate this window's Cycle_Done: go on without an answer (lockstep)."""
+        self.counters["lockstep_syncs"] += 1
+        self._window_answered(f, int(f.signals["X_Sync_Window_Seq"]))
+
+    def _window_answered(self, f: P.Frame, seq: int) -> None:
+        if not self.lockstep:   # real time waits for nobody; that window is answered
+            if any(w == seq for w, _k in self.unanswered):
+                while self.unanswered.popleft()[0] != seq:
+                    pass
+            return
+        if seq == self.last_answered:
+            self.counters["repeated_answers"] += 1   # a repeat on the bus: answered already
+            return
+        if seq != self.awaited:
+            # an answer to a window not sent yet (or long gone) would let a later window pass unanswered
+            self.reject(P.BAD_VALUE, f.raw, f"Cycle_Done for window {seq}, awaiting {self.awaited}")
+            return
+        self.answered.add(seq)
+        self.last_answered = seq
 
     def _on_set_axis_state(self, f: P.Frame) -> None:
         req = int(f.signals["Axis_Requested_State"])
@@ -278,6 +336,7 @@ class Drive:
             self.reject(P.BAD_VALUE, f.raw, "Get_Encoder_Estimates is sent by the drive")
 
     _on_heartbeat = _on_unhandled
+    _on_lockstep_await = _on_unhandled
     _on_bench_drive = _on_unhandled
     _on_exact_sample = _on_unhandled
     _on_exact_metrics = _on_unhandled
@@ -432,7 +491,7 @@ class Drive:
             seq = self.send_window()
             self.awaited = seq   # its answer may come while we simulate on to the modelled arrival
             self._advance_with_periodic(k_effect)
-            if not self.fallback:
+            if not self.fallback or not self.host_gone:   # (a host that is still there answers in fallback)
                 self._await_answer(seq)
             if self.pending is not None:
                 self._apply_pending()
@@ -441,15 +500,19 @@ class Drive:
         self._advance_with_periodic(r.n_steps)
 
     def _await_answer(self, seq: int) -> None:
+        if self.announce_waits:
+            self.send("Lockstep_Await", {"X_Await_Window_Seq": seq})
         t_end = time.monotonic() + self.link["answer_timeout_s"]
         try:
             while seq not in self.answered:
                 left = t_end - time.monotonic()
                 if left <= 0:
                     self.counters["deadline_misses"] += 1
+                    self.host_gone = True
                     self.enter_fallback(f"no answer to window {seq} within {self.link['answer_timeout_s']} s")
                     return
                 self.poll(min(left, 0.05))
+            self.host_gone = False
         finally:
             self.answered.clear()
             self.awaited = None

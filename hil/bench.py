@@ -6,6 +6,8 @@ for python-can's in-process virtual bus, a thread) only when asked to.
 
 from __future__ import annotations
 
+import binascii
+import collections
 import logging
 import subprocess
 import sys
@@ -17,6 +19,8 @@ from pathlib import Path
 import can
 import numpy as np
 
+from hil.faults import FaultBus
+from hil.faults import active as faults_active
 from hil.link import DriveLink, DriveLost
 from hil.protocol import codec as P
 from hil.protocol.budget import answer_latency_steps
@@ -109,6 +113,15 @@ class Host:
             self.link.on_frame = recorder.frame
         self.result = HostResult()
         self.gains_seq = 0
+        self.answered: collections.deque[int] = collections.deque(maxlen=64)   # windows answered, newest last
+        self.clear_due = False      # the drive's watchdog fell back: clear it with the next answer
+        self.clears = 0             # Clear_Errors sent after a watchdog fallback
+        self.faults = bus if isinstance(bus, FaultBus) else None
+        if self.faults is not None:
+            if bench["time_mode"] == "lockstep":   # faults timed on the simulated clock
+                self.faults.clock = lambda: self.result.last_sample * self.dt
+            if recorder is not None:
+                self.faults.on_fault = recorder.fault
         self.t_start = None
         self.cpu_start = 0.0
         self.steal_start: float | None = None
@@ -124,6 +137,8 @@ class Host:
     def start(self) -> None:
         self.link.start_heartbeat(self.link_cfg["host_heartbeat_period_s"])
         self.link.send("Set_Axis_State", {"Axis_Requested_State": P.CLOSED_LOOP})
+        if self.faults is not None:
+            self.faults.start_clock()
         self.t_start = time.perf_counter()
         self.cpu_start = time.process_time()
         self.steal_start = cpu_steal_s()
@@ -169,6 +184,15 @@ class Host:
                 w = self.asm.feed(f)
                 if w is not None:
                     self._answer(w)
+                self._answer_incomplete()
+        elif f.name == "Lockstep_Await":
+            seq = int(f.signals["X_Await_Window_Seq"])
+            if seq not in self.answered:   # lost on the way, or part of it: the drive waits for us
+                self.asm.abandon_open()
+                self._answer_incomplete()
+                if seq not in self.answered:   # nothing of it arrived at all
+                    self.asm.incomplete_windows += 1
+                    self._keep(seq)
         elif f.name == "Exact_Metrics":
             res.ise_exact = float(f.signals["X_ISE"])
             res.last_sample = int(f.signals["X_Metrics_Sample"])
@@ -176,12 +200,41 @@ class Host:
             if f.signals["Trajectory_Done_Flag"] and f.signals["Axis_State"] == P.IDLE and res.windows:
                 res.done = True
                 return True
+            if f.signals["Axis_Error"] & P.ERROR_WATCHDOG_TIMER_EXPIRED and self.link_cfg["clear_errors"] == "auto":
+                # the drive fell back (it did not hear us for a while): resume tuning. In lockstep
+                # with the next answer (at a simulated instant), in real time at once
+                self.clear_due = True
+                if self.bench["time_mode"] != "lockstep":
+                    self._clear()
         return False
+
+    def _clear(self) -> None:
+        if self.clear_due:
+            self.clear_due = False
+            self.clears += 1
+            log.info("drive in watchdog fallback: Clear_Errors")
+            self.link.send("Clear_Errors")
+
+    def _keep(self, seq: int) -> None:
+        """Answer window seq with no new gains."""
+        self.answered.append(seq)
+        self.link.send("Bench_Host", {"Host_Mux": P.HOST_CYCLE_DONE, "Done_Window_Seq": seq, "Keep_Gains": 1})
+
+    def _answer_incomplete(self) -> None:
+        """Windows that arrived incomplete are never tuned on: keep the gains (and say so, so that
+        a lockstep drive does not wait)."""
+        for seq in self.asm.take_incomplete():
+            if seq not in self.answered:
+                log.warning("window %d incomplete (frames lost): keeping the gains", seq)
+                self._keep(seq)
 
     def _answer(self, w: P.Window) -> None:
         res = self.result
         res.windows += 1
         res.last_sample = max(res.last_sample, w.end_sample)
+        if w.seq in self.answered:   # (repeated on the bus: answered already)
+            return
+        self._clear()
         keep = self.tuner is None or w.clip_flags != 0
         if w.clip_flags:
             res.clipped_windows += 1
@@ -193,12 +246,16 @@ class Host:
             res.cycles.append(c)
             seq = self.gains_seq
             self.gains_seq = (self.gains_seq + 1) & 0xFFFF
-            self.link.send("Bench_Host", {"Host_Mux": P.HOST_GAINS_SEQ, "Gains_Seq": seq})
             if self.link_cfg["quantization"] == "exact":   # float64 gains: no wire quantisation either way
-                self.link.send("Exact_Gains", {"X_Kp": float(c.gains[0]), "X_Ki": float(c.gains[1])})
+                name, signals = "Exact_Gains", {"X_Kp": float(c.gains[0]), "X_Ki": float(c.gains[1])}
             else:
-                self.link.send("Set_Vel_Gains", {"Vel_Gain": c.gains[0], "Vel_Integrator_Gain": c.gains[1]})
+                name, signals = "Set_Vel_Gains", {"Vel_Gain": c.gains[0], "Vel_Integrator_Gain": c.gains[1]}
+            crc = binascii.crc_hqx(P.layout(name).packer.encode(signals), 0xFFFF)   # pairs it with its number
+            self.link.send("Bench_Host", {"Host_Mux": P.HOST_GAINS_SEQ, "Gains_Seq": seq, "Gains_Crc": crc,
+                                          "Gains_Crc_Valid": 1})
+            self.link.send(name, signals)
             res.sent[seq] = (w.end_sample, *c.gains)
+        self.answered.append(w.seq)
         self.link.send("Bench_Host", {"Host_Mux": P.HOST_CYCLE_DONE, "Done_Window_Seq": w.seq, "Keep_Gains": int(keep)})
         if self.recorder is not None:   # after the answer: the drive simulates on while we write
             if not keep:
@@ -248,6 +305,9 @@ class Host:
             "quantization": self.link_cfg["quantization"],
             "done": res.done,
             "cpu_steal_ms": self._steal_ms(),
+            "incomplete_windows": self.asm.incomplete_windows,   # never tuned on (frames lost)
+            "clear_errors_sent": self.clears,
+            **({"faults": self.faults.summary()} if self.faults is not None else {}),
             # CPU time of this process over the run (s), and as % of one core
             "host": {"cpu_s": round(cpu, 4), "cpu_pct": round(100.0 * cpu / wall, 1) if wall else None},
         }
@@ -314,9 +374,13 @@ class BusUnavailable(RuntimeError):
     """The configured bus cannot be opened."""
 
 
-def open_bus(bench: dict) -> can.BusABC:
-    """can.Bus(**bus config): the only way the bench reaches a bus."""
+def open_bus(bench: dict, host: bool = False) -> can.BusABC:
+    """can.Bus(**bus config): the only way the bench reaches a bus. host: the host's side, which
+    the bench config's faults (if any) wrap in the fault layer (hil.faults)."""
     try:
+        if host and faults_active(bench.get("faults")):
+            return FaultBus(bus=bench["bus"], faults=bench["faults"], lockstep=bench["time_mode"] == "lockstep",
+                            bitrate=bench["link"]["bitrate"])
         return can.Bus(**bench["bus"])
     except (can.CanError, OSError, ValueError, ImportError) as e:
         raise BusUnavailable(f"cannot open bus {bench['bus']}: {e}") from None

@@ -35,9 +35,10 @@ NODE = 0
 STD = {0x01: "Heartbeat", 0x02: "Estop", 0x07: "Set_Axis_State", 0x09: "Get_Encoder_Estimates",
        0x0D: "Set_Input_Vel", 0x14: "Get_Iq", 0x18: "Clear_Errors", 0x1B: "Set_Vel_Gains", 0x1E: "Bench_Host",
        0x1F: "Bench_Drive"}
-EXT = {0x1FA00000: "Exact_Sample", 0x1FA00001: "Exact_Metrics", 0x1FA00002: "Exact_Gains"}
+EXT = {0x1FA00000: "Exact_Sample", 0x1FA00001: "Exact_Metrics", 0x1FA00002: "Exact_Gains",
+       0x1FA00003: "Lockstep_Sync", 0x1FA00004: "Lockstep_Await"}
 LENGTH = {"Estop": 0, "Clear_Errors": 0, "Set_Axis_State": 8, "Set_Input_Vel": 8, "Set_Vel_Gains": 8,
-          "Bench_Host": 8, "Exact_Gains": 16}
+          "Bench_Host": 8, "Exact_Gains": 16, "Lockstep_Sync": 8}
 HOST_SENT = set(LENGTH)
 REQUESTS = {"Get_Iq", "Get_Encoder_Estimates"}   # remote requests the drive answers
 KP, KI = (0.0, 200.0), (0.0, 200.0)              # the drive's default limits (DRIVE_LIMITS)

@@ -70,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
         recorder = Recorder(args.record, node_id=bench["node_id"], bus_channel=str(bench["bus"].get("channel", "")),
                             background=in_process_drive)
         recorder.config(bench)
-    bus = open_bus(bench)
+    bus = open_bus(bench, host=True)
     try:
         host = Host(bench, bus, recorder=recorder)
         if args.spawn_drive:
@@ -127,7 +127,10 @@ def drive_figures(summary: dict) -> dict:
     overruns, behind_ms: the schedule shifts in all); null lag in lockstep."""
     rt = summary.get("realtime") or {}
     return {"cpu_pct": summary.get("cpu_pct"), "lag_ms": rt.get("lag_ms"), "overruns": rt.get("overruns"),
-            "behind_ms": rt.get("behind_ms")}
+            "behind_ms": rt.get("behind_ms"), "ise": summary.get("ise"), "fallback": summary.get("fallback"),
+            "fallback_step": summary.get("fallback_step"),
+            **{k: summary.get(k) for k in ("rejected", "unpaired_gains", "stale_gains", "repeated_answers",
+                                           "lockstep_syncs", "deadline_misses")}}
 
 
 def _reap(drive, drive_out: dict | None) -> dict | None:

@@ -41,7 +41,7 @@ def run(args: argparse.Namespace) -> int:
     rtsched.apply(bench.get("realtime", {}).get("host"), "host", "hil tune")   # affinity, SCHED_FIFO, mlockall
     stop = threading.Event()
     previous = signal.signal(signal.SIGINT, lambda *_: stop.set())
-    bus = open_bus(bench)
+    bus = open_bus(bench, host=True)
     try:
         host = Host(bench, bus)
         try:

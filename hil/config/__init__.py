@@ -22,6 +22,7 @@ from hil.config.schema import (
     Nullable,
     Number,
     Sequence,
+    Spec,
 )
 from hil.protocol.budget import answer_latency_s
 
@@ -109,7 +110,11 @@ TUNER = Fields({
         "u_min_V": REAL, "u_max_V": REAL, "kp": Interval(NONNEG), "ki": Interval(NONNEG),
         "constraint": Choice("count", "amount", "saturate"),
         "dt_s": Nullable(POS),
-    }, defaults={"constraint": "count", "dt_s": None}),
+        "keep_unless_better": Number(min=0, max=1),   # hil.tuner.catscg.keeps; 0 = the paper's loop
+        "keep_margin": NONNEG,                        # rad^2 s, with keep_unless_better
+        "load": Choice("identified", "steady", "steady-elite"),       # steady: the load the drive holds (Catscg.cycle)
+    }, defaults={"constraint": "count", "dt_s": None, "keep_unless_better": 0.0, "keep_margin": 0.0,
+                 "load": "identified"}),
     "optimizer": Fields({
         "NP": Number(min=4, integer=True), "Gmax": Number(min=1, integer=True),
         "CR": Number(min=0, max=1), "F": Number(min=0, max=2),
@@ -393,7 +398,9 @@ LINK = Fields({
     "drive_timeout_s": POS,
     "chunk_s": POS,
     "capture_every_s": POS,
-}, defaults={"bitrate": 1_000_000, "data_bitrate": None, "quantization": "wire", "model_latency": True,
+    "clear_errors": Choice("auto", "never"),
+}, defaults={"clear_errors": "auto", "bitrate": 1_000_000, "data_bitrate": None, "quantization": "wire",
+             "model_latency": True,
              "latency_compensation": "transients", "gains_take_effect": "at_instant",
              "host_allowance_s": 5.0e-4, "heartbeat_period_s": 0.1, "encoder_period_s": 0.01, "metrics_every": 10,
              "host_heartbeat_period_s": 0.02,
@@ -407,7 +414,44 @@ REALTIME_SIDE = Fields({"cpu_affinity": Nullable(Sequence(Number(min=0, integer=
                         "lock_memory": Choice(True, False)},
                        defaults={"cpu_affinity": None, "sched_fifo_priority": None, "lock_memory": False})
 REALTIME = Fields({"drive": REALTIME_SIDE, "host": REALTIME_SIDE}, defaults={"drive": None, "host": None})
-BENCH_FIELDS = ("run", "bus", "node_id", "time_mode", "link", "drive", "realtime")
+
+
+class MessageRef(Spec):
+    """A DBC message by name (Set_Vel_Gains) or a CAN id (an integer: node 0's id, or any id)."""
+
+    def check(self, value, path, file):
+        from hil.protocol.codec import database
+
+        names = [m.name for m in database().messages]
+        if isinstance(value, str) and value in names:
+            return value
+        if isinstance(value, int) and not isinstance(value, bool) and 0 <= value < 2**29:
+            return value
+        raise ConfigError(file, path, f"must be a message of drive.dbc ({', '.join(names)}) or a CAN id, got {value!r}")
+
+
+RATE = Number(min=0, max=1)
+# faults.drive_to_host / faults.host_to_drive: what the fault layer (hil.faults) does to the
+# frames of one direction; times in s of the run (simulated in lockstep, since the start in real time)
+FAULT_DIRECTION = Fields({
+    "drop_rate": RATE, "drop_burst": Number(min=1, integer=True),
+    "duplicate_rate": RATE,
+    "reorder_rate": RATE, "reorder_window": Number(min=1, integer=True),
+    "corrupt_rate": RATE, "corrupt_mode": Choice("crc", "deliver"),
+    "delay_s": NONNEG, "jitter_s": NONNEG,
+    "messages": Nullable(Sequence(MessageRef())),
+    "silence": Fields({"at_s": Nullable(NONNEG), "for_s": NONNEG}, defaults={"at_s": None, "for_s": 0.0}),
+}, defaults={"drop_rate": 0.0, "drop_burst": 1, "duplicate_rate": 0.0, "reorder_rate": 0.0, "reorder_window": 1,
+             "corrupt_rate": 0.0, "corrupt_mode": "crc", "delay_s": 0.0, "jitter_s": 0.0, "messages": None,
+             "silence": None})
+FAULTS = Fields({
+    "seed": Nullable(Number(min=0, integer=True)),     # null: the run's seed
+    "drive_to_host": FAULT_DIRECTION, "host_to_drive": FAULT_DIRECTION,
+    # a babbling node: frames of id `id` at rate_hz from at_s for for_s; a lower id wins arbitration
+    "babble": Fields({"id": Number(min=0, max=0x7FF, integer=True), "rate_hz": NONNEG, "at_s": NONNEG,
+                      "for_s": NONNEG}, defaults={"id": 0, "rate_hz": 0.0, "at_s": 0.0, "for_s": 0.0}),
+}, defaults={"seed": None, "drive_to_host": None, "host_to_drive": None, "babble": None})
+BENCH_FIELDS = ("run", "bus", "node_id", "time_mode", "link", "drive", "realtime", "faults")
 
 
 def _bus_section(ref, base: Path | None, file: str) -> tuple[dict, str]:
@@ -472,6 +516,9 @@ def load_bench(path: str | os.PathLike, sets: list[str] | tuple = (), seed: int 
     link = LINK.check(raw.get("link"), "link", file)
     drive = DRIVE_LIMITS.check(raw.get("drive"), "drive", file)
     realtime = REALTIME.check(raw.get("realtime"), "realtime", file)
+    faults = FAULTS.check(raw.get("faults"), "faults", file)
+    if faults["seed"] is None:
+        faults["seed"] = run["seed"]
     tuner = run["tuner"]
     window_samples = round(tuner["window_s"] / tuner["dt_s"]) + 1
     if link["quantization"] == "wire" and window_samples > 11:
@@ -485,5 +532,5 @@ def load_bench(path: str | os.PathLike, sets: list[str] | tuple = (), seed: int 
                               f"tuning instant, which must stay under the tuning period ({tuner['period_s'] * 1e3:.3g} "
                               "ms); lower link.host_allowance_s or use on_arrival")
     return {"run": run, "bus": bus, "node_id": node, "time_mode": mode, "link": link, "drive": drive,
-            "realtime": realtime,
+            "realtime": realtime, "faults": faults,
             "sources": {"bench": file, "bus": bus_source, **run["sources"]}}

@@ -267,6 +267,9 @@ class WindowAssembler:
         self.lost_frames = 0
         self.lost_windows = 0
         self.orphan_frames = 0
+        self.incomplete_windows = 0      # windows announced (or inferred) that never completed
+        self._incomplete: list[int] = []  # their sequence numbers, not yet taken by the host
+        self._inferred = None            # the last sequence number inferred for a headerless window
         self._window_frames = MAX_CLASSIC_SAMPLES + 2   # frames per window (header included), as last seen
 
     def frames_lost(self) -> int:
@@ -282,6 +285,7 @@ class WindowAssembler:
                 gap = (s["Window_Seq"] - self.last_seq - 1) & 0xFFFF
                 self.lost_windows += gap
             self.last_seq = s["Window_Seq"]
+            self._inferred = None
             n1 = int(s["N_Samples"])
             self._window_frames = n1 + 2
             self._cur = {"seq": s["Window_Seq"], "end": int(s["End_Sample"]), "n1": n1, "clip": s["Clip_Flags"],
@@ -292,6 +296,11 @@ class WindowAssembler:
             if self.last_seq is not None and (f.name == "Exact_Sample" or (
                     f.name == "Bench_Drive" and s["Drive_Mux"] <= MUX_END)):
                 self.orphan_frames += 1  # a window frame whose header we never saw (before any: not attached yet)
+                if f.name == "Bench_Drive" and s["Drive_Mux"] == MUX_END:
+                    # the end of a window whose header was lost: it is the one after the last we know
+                    seq = ((self.last_seq if self._inferred is None else self._inferred) + 1) & 0xFFFF
+                    self._inferred = seq
+                    self._mark_incomplete(seq)
             return None
         if f.name == "Exact_Sample":
             c["exact"] = True
@@ -303,6 +312,9 @@ class WindowAssembler:
         elif s["Drive_Mux"] == MUX_END:
             c["theta_end"], c["integral"] = s["Theta_End"], s["Integral"]
             c["fine"] = (s["Ia_Fine"], s["Ib_Fine"])
+            if len(c["rows"]) < c["n1"]:   # the end came, some samples did not
+                self._abandon()
+                return None
         else:
             return None
         return self._complete()
@@ -334,3 +346,17 @@ class WindowAssembler:
             got = len(c["rows"]) + (1 if c["theta_end"] is not None else 0)
             self.lost_frames += max(expected - got, 1)
             self._cur = None
+            self._mark_incomplete(c["seq"])
+
+    def _mark_incomplete(self, seq: int) -> None:
+        self.incomplete_windows += 1
+        self._incomplete.append(seq)
+
+    def abandon_open(self) -> None:
+        """Give up the window being assembled (the drive said it is done sending it)."""
+        self._abandon()
+
+    def take_incomplete(self) -> list[int]:
+        """Sequence numbers of windows found incomplete since the last call (never tuned on)."""
+        out, self._incomplete = self._incomplete, []
+        return out

@@ -101,8 +101,21 @@ PLANT_TRACE = {
                    "rows": {**ARRAY, "description": "rows x columns, float64"}},
 }
 
+FAULT = {
+    "title": "hil.Fault",
+    "type": "object",
+    "description": "a fault the bench's fault layer injected (hil.faults)",
+    "properties": {"t": {"type": "number", "description": "time of the run (s): simulated in lockstep"},
+                   "direction": {"type": "string", "enum": ["drive_to_host", "host_to_drive"]},
+                   "kind": {"type": "string", "description": "dropped, silenced, starved, corrupted_crc, "
+                            "corrupted_delivered, duplicated, reordered, delayed"},
+                   "id": {"type": "integer", "description": "arbitration id of the frame"},
+                   "data": {"type": "string", "description": "its data bytes (hex), as sent"}},
+}
+
 CHANNELS = {
     "/can/frames": CAN_FRAME,
+    "/faults": FAULT,
     "/can/signals": SIGNALS,
     "/tuner/cycles": TUNER_CYCLE,
     "/config": CONFIG,

@@ -118,6 +118,10 @@ class Recorder:
     def config(self, cfg: dict) -> None:
         self._json("/config", cfg)
 
+    def fault(self, event: dict) -> None:
+        """A fault the fault layer injected (hil.faults event: t, direction, kind, id, data)."""
+        self._json("/faults", event)
+
     def trace(self, t0: float, columns: list[str], rows) -> None:
         """Rows (n, len(columns)) of the emulator's truth from t0 (s); t0 = -1: the overview."""
         raw, shape = array_bytes(rows)
