@@ -143,11 +143,19 @@ def test_default_tuner_is_the_period_horizon_reading_and_the_paper_literal_is_on
     # the paper read literally: a 50 us horizon at dt, violations counted (eq. 24)
     assert (paper["horizon_s"], paper["prediction"]["constraint"], paper["prediction"]["dt_s"]) == (
         5e-5, "count", None)
+    # gain changes that earn their keep (issue 13): the held load, a keep margin; the paper's loop has neither
+    assert (default["prediction"]["load"], default["prediction"]["keep_margin"],
+            default["identification"]["tau_L_max_Nm"]) == ("steady-elite", 1e-4, 2.0)
+    assert (paper["prediction"]["load"], paper["prediction"]["keep_margin"], paper["prediction"]["keep_unless_better"],
+            paper["identification"]["tau_L_max_Nm"]) == ("identified", 0.0, 0.0, 0.05)
     # everything else is the paper's in both
-    rest = {k for k in default if k not in ("horizon_s", "prediction")}
+    rest = {k for k in default if k not in ("horizon_s", "prediction", "identification")}
     assert {k: default[k] for k in rest} == {k: paper[k] for k in rest}
-    assert {k: v for k, v in default["prediction"].items() if k not in ("constraint", "dt_s")} == {
-        k: v for k, v in paper["prediction"].items() if k not in ("constraint", "dt_s")}
+    own = ("constraint", "dt_s", "load", "keep_margin")
+    assert {k: v for k, v in default["prediction"].items() if k not in own} == {
+        k: v for k, v in paper["prediction"].items() if k not in own}
+    assert {k: v for k, v in default["identification"].items() if k != "tau_L_max_Nm"} == {
+        k: v for k, v in paper["identification"].items() if k != "tau_L_max_Nm"}
     # the old name of the default still loads, to the same settings
     assert load_section("tuner", "catscg-period-horizon")[0] == default
 

@@ -23,9 +23,10 @@ from pathlib import Path
 
 from hil.config import CONFIG_DIR, ConfigError, build_run
 from hil.config import _read_yaml as read_yaml
-from hil.config.schema import Fields, Nullable, Number, Sequence
+from hil.config.schema import Choice, Fields, Nullable, Number, Sequence
 
 ADAPTIVE = ("catscg", "ode", "oga", "opso")
+FIXED = ("fixed-commissioned", "fixed-oracle")   # the baseline's entries when baseline.commissioned is set
 CAMPAIGN_DIR = CONFIG_DIR / "campaigns"
 RUNS_FILE = "runs.jsonl"
 
@@ -53,15 +54,23 @@ CAMPAIGN = Fields({
     "seeds": _Any(),           # a list of seeds or {first: 1, last: 30}
     "sets": Sequence(STR, min_len=0),
     "variants": _Any(),
-    "baseline": Nullable(Fields({"grid": Sequence(Number(min=0)), "seed": Number(min=0, integer=True)},
+    # the fixed-gain grid on baseline.seed; with `commissioned` (a condition) the campaign also runs, on
+    # every seed, the grid's best gains on that condition (fixed-commissioned) and on each condition
+    # (fixed-oracle), best by `criterion`
+    "baseline": Nullable(Fields({"grid": Sequence(Number(min=0)), "seed": Number(min=0, integer=True),
+                                 "commissioned": Nullable(STR),
+                                 "criterion": Choice("ise", "ise_after_startup")},
                                 defaults={"grid": [0.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0, 150.0, 200.0],
-                                          "seed": 1})),
+                                          "seed": 1, "commissioned": None, "criterion": "ise"})),
     "alpha": Number(gt=0, max=1),
     "workers": Nullable(Number(min=1, integer=True)),
-    "report": Fields({"boxplot": _Any(), "best_worst": _Any()}, defaults={"boxplot": True, "best_worst": True}),
+    "report": Fields({"boxplot": _Any(), "best_worst": _Any(), "speed": _Any()},
+                     defaults={"boxplot": True, "best_worst": True, "speed": True}),
 }, defaults={"name": None, "description": "", "motor": "bldc", "tuner": "catscg",
              "strategies": list(ADAPTIVE), "conditions": ["noc", "doc"], "seeds": {"first": 1, "last": 30},
              "sets": [], "variants": None, "baseline": None, "alpha": 0.05, "workers": None, "report": None})
+# a strategy entry: a name of ADAPTIVE (with the campaign's tuner), or {name, strategy, tuner}
+ENTRY = Fields({"name": STR, "strategy": Choice(*ADAPTIVE), "tuner": Nullable(STR)}, defaults={"tuner": None})
 VARIANT = Fields({"name": STR, "sets": Sequence(STR, min_len=0), "axis": Nullable(STR), "value": Nullable(Number())},
                  defaults={"sets": [], "axis": None, "value": None})
 SEED_RANGE = Fields({"first": Number(min=0, integer=True), "last": Number(min=0, integer=True)})
@@ -84,6 +93,14 @@ class Campaign:
     report: dict
     description: str = ""
     jobs: list[dict] = field(default_factory=list)
+    entries: dict = field(default_factory=dict)   # strategy name -> {strategy, tuner}
+    base_dir: Path = Path(".")
+    fixed_gains: dict = field(default_factory=dict)   # (name, condition) -> [kp, ki], once the grid ran
+
+    @property
+    def names(self) -> list[str]:
+        """The columns of the tables: the strategies, then the fixed baselines when the campaign runs them."""
+        return self.strategies + (list(FIXED) if self.baseline and self.baseline.get("commissioned") else [])
 
     def summary(self) -> dict:
         return {"name": self.name, "file": self.file, "motor": self.motor, "tuner": self.tuner,
@@ -126,9 +143,18 @@ def load_campaign(ref: str, sets: list[str] | tuple = ()) -> Campaign:
         raise ConfigError(file, "", f"a campaign config must be a mapping, got {type(raw).__name__}")
     c = CAMPAIGN.check(raw, "", file)
 
+    entries = {}
+
     def strategy(v, p):
+        if isinstance(v, dict):
+            e = ENTRY.check(v, p, file)
+            if e["name"] in ADAPTIVE + FIXED and (e["name"] != e["strategy"] or e["tuner"] not in (None, c["tuner"])):
+                raise ConfigError(file, f"{p}.name", f"{e['name']!r} is taken; name this entry otherwise")
+            entries[e["name"]] = {"strategy": e["strategy"], "tuner": e["tuner"] or c["tuner"]}
+            return e["name"]
         if v not in ADAPTIVE:
             raise ConfigError(file, p, f"unknown strategy {v!r}; known: {', '.join(ADAPTIVE)}")
+        entries[v] = {"strategy": v, "tuner": c["tuner"]}
         return v
 
     def condition(v, p):
@@ -159,7 +185,8 @@ def load_campaign(ref: str, sets: list[str] | tuple = ()) -> Campaign:
     camp = Campaign(name=c["name"] or path.stem, file=file, motor=c["motor"], tuner=c["tuner"],
                     strategies=strategies, conditions=conditions, seeds=seeds, sets=list(c["sets"]) + list(sets),
                     variants=variants, baseline=c["baseline"], alpha=c["alpha"], workers=c["workers"],
-                    report=c["report"], description=c["description"] or "")
+                    report=c["report"], description=c["description"] or "", entries=entries)
+    camp.base_dir = path.parent
     camp.jobs = _expand(camp, path.parent)
     return camp
 
@@ -173,20 +200,23 @@ def config_hash(cfg: dict, strategy: str, gains) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
-def _resolve(camp: Campaign, base: Path, condition: str, seed: int, sets: list[str], where: str) -> dict:
+def _resolve(camp: Campaign, base: Path, condition: str, seed: int, sets: list[str], where: str,
+             tuner: str | None = None) -> dict:
     try:
-        return build_run(motor=camp.motor, scenario=condition, tuner=camp.tuner, seed=seed, sets=sets, base=base,
-                         file=camp.file)
+        return build_run(motor=camp.motor, scenario=condition, tuner=tuner or camp.tuner, seed=seed, sets=sets,
+                         base=base, file=camp.file)
     except ConfigError as e:
         raise ConfigError(camp.file, where, f"run config invalid: {e}") from None
 
 
-def _job(camp, cfg, variant, strategy, condition, seed, gains=None) -> dict:
-    key = f"{variant}/{strategy}/{condition}/{seed}"
+def _job(camp, cfg, variant, strategy, condition, seed, gains=None, name=None) -> dict:
+    """One run; `name` is its column in the tables (the strategy unless an entry or a fixed baseline)."""
+    name = name or strategy
+    key = f"{variant}/{name}/{condition}/{seed}"
     if gains is not None:
         key += f"/kp={gains[0]:g},ki={gains[1]:g}"
     return {"key": key, "hash": config_hash(cfg, strategy, gains), "variant": variant, "strategy": strategy,
-            "condition": condition, "seed": seed, "gains": gains, "cfg": cfg}
+            "name": name, "condition": condition, "seed": seed, "gains": gains, "cfg": cfg}
 
 
 def _expand(camp: Campaign, base: Path) -> list[dict]:
@@ -195,18 +225,58 @@ def _expand(camp: Campaign, base: Path) -> list[dict]:
         sets = camp.sets + v["sets"]
         for ci, cond in enumerate(camp.conditions):
             where = f"variants[{vi}] ({v['name']}), conditions[{ci}] ({cond})"
-            template = _resolve(camp, base, cond, camp.seeds[0], sets, where)
+            templates = {t: _resolve(camp, base, cond, camp.seeds[0], sets, where, t)
+                         for t in sorted({e["tuner"] for e in camp.entries.values()})}
             for seed in camp.seeds:
-                cfg = dict(template, seed=seed)
                 for s in camp.strategies:
-                    jobs.append(_job(camp, cfg, v["name"], s, cond, seed))
+                    e = camp.entries[s]
+                    cfg = dict(templates[e["tuner"]], seed=seed)
+                    jobs.append(_job(camp, cfg, v["name"], e["strategy"], cond, seed, name=s))
     if camp.baseline:
         seed = camp.baseline["seed"]
-        for ci, cond in enumerate(camp.conditions):
+        grid_conds = list(camp.conditions)
+        if camp.baseline["commissioned"] and camp.baseline["commissioned"] not in grid_conds:
+            grid_conds.append(camp.baseline["commissioned"])
+        for ci, cond in enumerate(grid_conds):
             cfg = _resolve(camp, base, cond, seed, camp.sets, f"baseline, conditions[{ci}] ({cond})")
             for kp in camp.baseline["grid"]:
                 for ki in camp.baseline["grid"]:
                     jobs.append(_job(camp, cfg, "fixed-grid", "fixed", cond, seed, [kp, ki]))
+    return jobs
+
+
+def best_grid_gains(camp: Campaign, recs: list[dict]) -> dict:
+    """{condition: grid record} of the best fixed gains on each grid condition, by baseline.criterion."""
+    crit = camp.baseline["criterion"]
+    out = {}
+    for r in recs:
+        if r["variant"] == "fixed-grid" and r.get(crit) is not None:
+            b = out.get(r["condition"])
+            if b is None or r[crit] < b[crit]:
+                out[r["condition"]] = r
+    return out
+
+
+def fixed_jobs(camp: Campaign, recs: list[dict]) -> list[dict]:
+    """The fixed baselines over every seed and condition, from the grid's records: fixed-commissioned
+    (the best gains on baseline.commissioned, what an engineer would commission) and fixed-oracle (the
+    best gains on each condition, known in advance); [] until the grid of those conditions ran."""
+    if not (camp.baseline and camp.baseline["commissioned"]):
+        return []
+    best = best_grid_gains(camp, recs)
+    com = camp.baseline["commissioned"]
+    if com not in best or any(c not in best for c in camp.conditions):
+        return []
+    jobs = []
+    variant = camp.variants[0]
+    for ci, cond in enumerate(camp.conditions):
+        template = _resolve(camp, camp.base_dir, cond, camp.seeds[0], camp.sets + variant["sets"],
+                            f"fixed baselines, conditions[{ci}] ({cond})")
+        for name, g in (("fixed-commissioned", best[com]["gains"]), ("fixed-oracle", best[cond]["gains"])):
+            camp.fixed_gains[(name, cond)] = list(g)
+            for seed in camp.seeds:
+                jobs.append(_job(camp, dict(template, seed=seed), variant["name"], "fixed", cond, seed, list(g),
+                                 name=name))
     return jobs
 
 
@@ -215,7 +285,8 @@ def _expand(camp: Campaign, base: Path) -> list[dict]:
 def execute(job: dict) -> dict:
     """Run one job in a worker process; returns its JSON line (never raises: errors are recorded)."""
     t0 = time.perf_counter()
-    rec = {k: job[k] for k in ("key", "hash", "variant", "strategy", "condition", "seed", "gains")}
+    rec = {k: job.get(k) for k in ("key", "hash", "variant", "strategy", "name", "condition", "seed", "gains")}
+    rec["name"] = rec["name"] or rec["strategy"]
     try:
         from hil.simulate import run_closed_loop
 
@@ -238,13 +309,36 @@ def execute_recorded(job: dict, log_path: str, report_dir: str) -> dict:
     cfg = {**job["cfg"], "tuner": {**job["cfg"]["tuner"], "strategy": job["strategy"]}}
     rec = Recorder(log_path)
     rec.config(cfg)
-    r = run_closed_loop(cfg, strategy=job["strategy"], recorder=rec)
+    gains = tuple(job["gains"]) if job.get("gains") is not None else None
+    r = run_closed_loop(cfg, strategy=job["strategy"], gains=gains, recorder=rec)
     out = {"seed": cfg["seed"], "motor": cfg["motor"]["kind"], "condition": cfg["scenario"]["name"],
            "strategy": job["strategy"], **r.summary()}
     rec.summary(out)
     rec.finish()
     rep = report(read_log(log_path), report_dir)
     return {"key": job["key"], "ise": r.ise, "log": log_path, "report_dir": report_dir, "files": rep.get("files", [])}
+
+
+def speed_traces(camp: Campaign, cond: str, every: int = 20) -> dict:
+    """{name: (t, w_true, ref)} of the first seed under `cond` for the first strategy (the adaptive
+    run) and fixed-commissioned, every `every` samples (100 us), for the campaign's speed plot."""
+    from firmware_sim.plant import TRACE_COLUMNS
+    from hil.simulate import run_closed_loop
+
+    seed = camp.seeds[0]
+    first = camp.strategies[0]
+    jobs = {j["name"]: j for j in camp.jobs if j["condition"] == cond and j["seed"] == seed
+            and j["variant"] == camp.variants[0]["name"] and j["name"] in (first, "fixed-commissioned")}
+    out = {}
+    for name in (first, "fixed-commissioned"):
+        j = jobs[name]
+        gains = tuple(j["gains"]) if j["gains"] is not None else None
+        r = run_closed_loop(j["cfg"], strategy=j["strategy"], gains=gains, decimate=every)
+        tr = r.trace
+        label = f"{name} (kp {gains[0]:g}, ki {gains[1]:g})" if gains else f"{name} ({camp.entries[name]['tuner']})"
+        out[label] = (tr[:, 0], tr[:, 1 + TRACE_COLUMNS.index("w_true")], tr[:, 1 + TRACE_COLUMNS.index("ref")],
+                      r.ise_after_startup)
+    return out
 
 
 def load_records(path: Path) -> dict:
@@ -339,13 +433,14 @@ def _matrices(camp: Campaign, recs: list[dict], variant: str, key: str = "ise") 
     that have every strategy, {condition: seeds})."""
     import numpy as np
 
-    by = {(r["condition"], r["strategy"], r["seed"]): r[key] for r in recs
+    by = {(r["condition"], r.get("name") or r["strategy"], r["seed"]): r[key] for r in recs
           if r["variant"] == variant and r.get(key) is not None}
     groups, seeds = {}, {}
+    names = camp.names
     for cond in camp.conditions:
-        ok = [s for s in camp.seeds if all((cond, st, s) in by for st in camp.strategies)]
+        ok = [s for s in camp.seeds if all((cond, st, s) in by for st in names)]
         if ok:
-            groups[cond] = np.array([[by[(cond, st, s)] for st in camp.strategies] for s in ok])
+            groups[cond] = np.array([[by[(cond, st, s)] for st in names] for s in ok])
             seeds[cond] = ok
     return groups, seeds
 
@@ -356,11 +451,29 @@ def analyse(camp: Campaign, recs: list[dict]) -> dict:
 
     primary = camp.variants[0]["name"]
     groups, seeds = _matrices(camp, recs, primary)
-    out = {"variant": primary, "seeds": seeds, **stats.paper_tables(groups, camp.strategies, camp.alpha)}
+    names = camp.names
+    out = {"variant": primary, "seeds": seeds, **stats.paper_tables(groups, names, camp.alpha)}
     # what the tuner controls: the ISE from the end of the first tuning period on (rad^2/s)
     after, _ = _matrices(camp, recs, primary, "ise_after_startup")
-    out["after_startup"] = {cond: {s: stats.descriptive(m[:, j]) for j, s in enumerate(camp.strategies)}
+    out["after_startup"] = {cond: {s: stats.descriptive(m[:, j]) for j, s in enumerate(names)}
                             for cond, m in after.items()}
+    if camp.names != camp.strategies:
+        # each entry against each fixed baseline, paired by seed: ratio of the means, Wilcoxon
+        tests = {}
+        for cond, m in after.items():
+            rows = []
+            for j, s in enumerate(names):
+                for fb in FIXED:
+                    if s == fb or (s in FIXED and fb != "fixed-commissioned"):
+                        continue
+                    k = names.index(fb)
+                    w = stats.wilcoxon_pair(m[:, j], m[:, k], camp.alpha)
+                    w["winner"] = None if w["winner"] is None else (s, fb)[w["winner"]]
+                    rows.append({"strategy": s, "baseline": fb, "gains": camp.fixed_gains.get((fb, cond)),
+                                 "mean": float(m[:, j].mean()), "baseline_mean": float(m[:, k].mean()),
+                                 "ratio": float(m[:, j].mean() / m[:, k].mean()), **w})
+            tests[cond] = rows
+        out["after_startup_tests"] = tests
     if len(camp.variants) > 1:
         sweep = []
         for v in camp.variants:
@@ -373,10 +486,12 @@ def analyse(camp: Campaign, recs: list[dict]) -> dict:
     base = [r for r in recs if r["variant"] == "fixed-grid"]
     if base:
         out["baseline"] = {}
-        for cond in camp.conditions:
-            rows = [r for r in base if r["condition"] == cond]
+        crit = camp.baseline["criterion"] if camp.baseline else "ise"
+        for cond in dict.fromkeys([*camp.conditions, *([camp.baseline["commissioned"]] if camp.baseline
+                                                      and camp.baseline["commissioned"] else [])]):
+            rows = [r for r in base if r["condition"] == cond and r.get(crit) is not None]
             if rows:
-                b = min(rows, key=lambda r: r["ise"])
+                b = min(rows, key=lambda r: r[crit])
                 out["baseline"][cond] = {"kp": b["gains"][0], "ki": b["gains"][1], "ise": b["ise"], "seed": b["seed"],
                                          "ise_after_startup": b.get("ise_after_startup"), "grid_runs": len(rows)}
     return out
@@ -388,7 +503,8 @@ def _best_worst_jobs(camp: Campaign, recs: list[dict]) -> list[tuple[str, dict]]
     out = []
     for cond in camp.conditions:
         for s in camp.strategies:
-            rows = [r for r in recs if r["variant"] == primary and r["condition"] == cond and r["strategy"] == s]
+            rows = [r for r in recs if r["variant"] == primary and r["condition"] == cond
+                    and (r.get("name") or r["strategy"]) == s]
             if not rows:
                 continue
             for tag, r in (("best", min(rows, key=lambda r: r["ise"])), ("worst", max(rows, key=lambda r: r["ise"]))):
@@ -399,12 +515,15 @@ def _best_worst_jobs(camp: Campaign, recs: list[dict]) -> list[tuple[str, dict]]
 def write_outputs(camp: Campaign, analysis: dict, out_dir: Path) -> list[str]:
     from hil.campaign import tables as T
 
-    paper = set(camp.strategies) <= set(ADAPTIVE) and set(camp.conditions) <= {"noc", "doc"}
+    paper = (set(camp.names) <= set(ADAPTIVE) and all(e["tuner"] == camp.tuner for e in camp.entries.values())
+             and set(camp.conditions) <= {"noc", "doc"})
     md = [f"# Campaign {camp.name}\n", camp.description.strip() + "\n" if camp.description else "",
           f"Tuner `{camp.tuner}`, motor `{camp.motor}`, seeds {camp.seeds[0]}..{camp.seeds[-1]} "
           f"({len(camp.seeds)}), variant `{analysis['variant']}`"
           + (f", overrides `{' '.join(camp.sets)}`" if camp.sets else "") + ".\n",
-          T.markdown(analysis, camp.strategies, camp.alpha, paper=paper)]
+          T.markdown(analysis, camp.names, camp.alpha, paper=paper)]
+    if analysis.get("after_startup_tests"):
+        md.append(T.after_startup_tests_md(analysis["after_startup_tests"], camp.alpha))
     if "baseline" in analysis:
         md.append("Best fixed PI gains on the same plant (grid over the tuner's bounds):\n")
         md.append(T._md(["Cond.", "kp", "ki", "ISE", "ISE after start-up", "grid runs"],
@@ -418,8 +537,11 @@ def write_outputs(camp: Campaign, analysis: dict, out_dir: Path) -> list[str]:
                           T._c(p["condition"]), T._n(p["strategy"]), f"{p['mean']:.4f}", f"{p['std']:.4f}",
                           f"{p['min']:.4f}", f"{p['max']:.4f}"] for p in analysis["sweep"]]) + "\n")
     (out_dir / "tables.md").write_text("\n".join(x for x in md if x))
-    return ["tables.md", *T.write_csv(analysis, camp.strategies, camp.alpha, out_dir),
-            *T.write_after_startup_csv(analysis, camp.strategies, out_dir)]
+    files = ["tables.md", *T.write_csv(analysis, camp.names, camp.alpha, out_dir),
+             *T.write_after_startup_csv(analysis, camp.names, out_dir)]
+    if analysis.get("after_startup_tests"):
+        files += T.write_after_startup_tests_csv(analysis["after_startup_tests"], out_dir)
+    return files
 
 
 def run_campaign(camp: Campaign, out_dir: str | Path | None = None, *, executor: str = "local",
@@ -438,6 +560,13 @@ def run_campaign(camp: Campaign, out_dir: str | Path | None = None, *, executor:
     figures_info = []
     try:
         run = run_jobs(camp.jobs, out, ex, progress)
+        extra = fixed_jobs(camp, results(camp, out))   # the fixed baselines need the grid's records
+        if extra:
+            camp.jobs += extra
+            more = run_jobs(extra, out, ex, progress)
+            run = {"total": run["total"] + more["total"], "done_before": run["done_before"] + more["done_before"],
+                   "ran": run["ran"] + more["ran"], "failed": run["failed"] + more["failed"],
+                   "errors": run["errors"] + more["errors"]}
         t_runs = time.perf_counter() - t0
         recs = results(camp, out)
         analysis = analyse(camp, recs)
@@ -447,8 +576,19 @@ def run_campaign(camp: Campaign, out_dir: str | Path | None = None, *, executor:
         if figures and complete:
             groups, _ = _matrices(camp, recs, analysis["variant"])
             if camp.report["boxplot"] and groups:
-                T.boxplot(groups, camp.strategies, out / "ise_boxplot.png", analysis.get("baseline"))
+                T.boxplot(groups, camp.names, out / "ise_boxplot.png", analysis.get("baseline"))
                 files.append("ise_boxplot.png")
+                after, _ = _matrices(camp, recs, analysis["variant"], "ise_after_startup")
+                if after:
+                    T.boxplot(after, camp.names, out / "ise_after_startup_boxplot.png", None,
+                              what="ISE after start-up", log=True)
+                    files.append("ise_after_startup_boxplot.png")
+            if camp.report["speed"] and camp.names != camp.strategies:
+                futs = [(cond, ex.submit(speed_traces, camp, cond)) for cond in camp.conditions]
+                for cond, fut in futs:
+                    name = f"speed_{cond}.png"
+                    T.speed_plot(fut.result(), out / name, cond)
+                    files.append(name)
             if analysis.get("sweep"):
                 T.sweep_plot(analysis["sweep"], out / "sweep.png", analysis.get("baseline"))
                 files.append("sweep.png")

@@ -6,7 +6,8 @@ import csv
 import io
 from pathlib import Path
 
-DISPLAY = {"catscg": "CATSCG", "ode": "ATCB/ODE", "oga": "ATCB/OGA", "opso": "ATCB/OPSO", "fixed": "fixed PI"}
+DISPLAY = {"catscg": "CATSCG", "ode": "ATCB/ODE", "oga": "ATCB/OGA", "opso": "ATCB/OPSO", "fixed": "fixed PI",
+           "fixed-commissioned": "fixed (commissioned)", "fixed-oracle": "fixed (oracle)"}
 COND = {"noc": "NOC", "doc": "DOC"}
 
 # Paper 000, section 4.2: the printed values, for the side-by-side tables.
@@ -205,6 +206,44 @@ def write_after_startup_csv(tables: dict, names: list[str], out_dir: Path) -> li
     return ["ise_after_startup.csv"]
 
 
+def after_startup_tests_rows(tests: dict, alpha: float):
+    """(header, rows) of each strategy against each fixed baseline per condition: means of the ISE
+    after start-up, their ratio, and the Wilcoxon signed-rank test paired by seed."""
+    header = ["Cond.", "Strategy", "Baseline (kp, ki)", "Mean", "Baseline mean", "Ratio", "R+", "R-", "p-value",
+              f"Wins (alpha {alpha:g})"]
+    rows = []
+    for cond, rs in tests.items():
+        for i, r in enumerate(rs):
+            g = r.get("gains")
+            rows.append([_c(cond) if i == 0 else "", _n(r["strategy"]),
+                         _n(r["baseline"]) + (f" ({g[0]:g}, {g[1]:g})" if g else ""), f"{r['mean']:.4f}",
+                         f"{r['baseline_mean']:.4f}", _bold(f"{r['ratio']:.2f}x", r["ratio"] <= 1.0),
+                         f"{r['r_plus']:g}", f"{r['r_minus']:g}", _p(r["p"]),
+                         "-" if r["winner"] is None else _n(r["winner"])])
+    return header, rows
+
+
+def after_startup_tests_md(tests: dict, alpha: float) -> str:
+    header, rows = after_startup_tests_rows(tests, alpha)
+    return ("Against the fixed baselines: ISE after start-up (rad^2/s), means over the seeds, ratio to the "
+            "baseline's mean (bold: at most 1.0x), Wilcoxon signed-rank test paired by seed (R+ ranks where "
+            "the strategy is lower).\n\n" + _md(header, rows) + "\n")
+
+
+def write_after_startup_tests_csv(tests: dict, out_dir: Path) -> list[str]:
+    header, rows = after_startup_tests_rows(tests, 0.05)
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(header[:-1])
+    last = ""
+    for r in rows:
+        r = [str(x).replace("**", "") for x in r[:-1]]
+        last = r[0] = r[0] or last
+        w.writerow(r)
+    (out_dir / "after_startup_tests.csv").write_text(buf.getvalue())
+    return ["after_startup_tests.csv"]
+
+
 def write_csv(tables: dict, names: list[str], alpha: float, out_dir: Path) -> list[str]:
     """table4.csv ... table9.csv, the same rows as the Markdown without emphasis."""
     files = []
@@ -234,8 +273,10 @@ def _plt():
     return plt
 
 
-def boxplot(groups: dict, names: list[str], path: Path, baseline: dict | None = None) -> None:
-    """ISE per strategy, one panel per condition (matrix[run, strategy]); the best fixed gains as a line."""
+def boxplot(groups: dict, names: list[str], path: Path, baseline: dict | None = None, what: str = "ISE",
+            log: bool = False) -> None:
+    """`what` per strategy, one panel per condition (matrix[run, strategy]); the best fixed gains as a
+    line; log: a logarithmic axis (conditions whose values span decades)."""
     plt = _plt()
     conds = list(groups)
     fig, axes = plt.subplots(1, len(conds), figsize=(4.5 * len(conds), 4.2), squeeze=False)
@@ -247,8 +288,10 @@ def boxplot(groups: dict, names: list[str], path: Path, baseline: dict | None = 
             ax.axhline(b["ise"], color="tab:red", ls="--", lw=1,
                        label=f"best fixed PI (kp {b['kp']:g}, ki {b['ki']:g})")
             ax.legend(fontsize=8)
-        ax.set_title(f"{_c(cond)}: ISE over {m.shape[0]} runs")
-        ax.set_ylabel("ISE (rad$^2$/s)")
+        ax.set_title(f"{_c(cond)}: {what} over {m.shape[0]} runs", fontsize=10)
+        ax.set_ylabel(f"{what} (rad$^2$/s)")
+        if log:
+            ax.set_yscale("log")
         ax.tick_params(axis="x", labelrotation=20)
         ax.grid(axis="y", alpha=0.3)
     fig.tight_layout()
@@ -282,6 +325,44 @@ def sweep_plot(points: list[dict], path: Path, baseline: dict | None = None) -> 
         ax.set_title(f"ISE against tuner.{axis}")
         ax.grid(alpha=0.3, which="both")
         ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def speed_plot(traces: dict, path: Path, cond: str) -> None:
+    """Speed of an adaptive and a fixed-gain run on the same axes (traces {label: (t, w, ref, ise
+    after start-up)}): the whole run, and below it the error over 65 ms around
+    each event of the scenarios (load on at 0.5 s, reference steps at 1 and 2 s, the payload at 1.5 s,
+    load off at 2.5 s)."""
+
+    plt = _plt()
+    fig = plt.figure(figsize=(13, 6.5))
+    zooms = (0.5, 1.0, 1.5, 2.0, 2.5)   # load on, reference step, payload, reference step, load off
+    gs = fig.add_gridspec(2, len(zooms), height_ratios=[1.2, 1])
+    top = fig.add_subplot(gs[0, :])
+    first = next(iter(traces.values()))
+    t0, ref0 = first[0], first[2]
+    colors = ["tab:blue", "tab:orange"]
+    top.plot(t0, ref0, "k--", lw=1, label="reference")
+    for (label, (t, w, _ref, after)), col in zip(traces.items(), colors, strict=False):
+        top.plot(t, w, lw=0.9, color=col, label=f"{label}: ISE after start-up {after:.3f}")
+    top.set_xlabel("t (s)")
+    top.set_ylabel("speed (rad/s)")
+    top.set_title(f"{_c(cond)}: speed, seed 1", fontsize=10)
+    top.legend(fontsize=8, loc="lower right")   # the speeds sit at 100-150 rad/s: nothing below but t = 0
+    top.grid(alpha=0.3)
+    for k, ts in enumerate(zooms):
+        ax = fig.add_subplot(gs[1, k])
+        for (_label, (t, w, ref, _a)), col in zip(traces.items(), colors, strict=False):
+            m = (t >= ts - 0.005) & (t <= ts + 0.06)
+            ax.plot(t[m] * 1e3, ref[m] - w[m], lw=0.9, color=col)
+        ax.set_title(f"error from {ts:g} s", fontsize=9)
+        ax.set_xlabel("t (ms)", fontsize=8)
+        ax.tick_params(labelsize=7)
+        if k == 0:
+            ax.set_ylabel("ref - speed (rad/s)")
+        ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

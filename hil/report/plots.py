@@ -41,6 +41,31 @@ def _true_theta(run: dict, t: np.ndarray) -> np.ndarray:
     return out
 
 
+def gains_figure(t_c: np.ndarray, g: np.ndarray, zoom_s: float = 0.25):
+    """PI gains as steps: kp and ki on their own axes over the run (each held value a flat step, the
+    changes counted in the title), and below them the zoom_s after the reference step at 1 s (50
+    cycles at 5 ms), every cycle a marker, where a person can follow each change."""
+    moves = int(np.count_nonzero(np.any(np.diff(g, axis=0) != 0.0, axis=1))) if len(g) > 1 else 0
+    fig, axes = plt.subplots(3, 1, figsize=(9, 7), height_ratios=[1, 1, 1.2])
+    units = ("kp (V s/rad)", "ki (V/rad)")
+    for j, (ax, name) in enumerate(zip(axes[:2], units, strict=True)):
+        ax.step(t_c, g[:, j], where="post", lw=0.9, color=f"C{j}")
+        ax.set_ylabel(name)
+        ax.grid(alpha=0.3)
+    axes[0].set_title(f"PI gains: {len(g)} cycles, {moves} changes")
+    axes[1].set_xlabel("t (s)")
+    t0 = 1.0 - 0.02 if t_c.size and t_c[-1] > 1.0 else (t_c[0] if t_c.size else 0.0)
+    m = (t_c >= t0) & (t_c <= t0 + zoom_s)
+    z = axes[2]
+    for j, name in enumerate(units):
+        z.step(t_c[m], g[m, j], where="post", lw=1.0, color=f"C{j}", marker=".", ms=4, label=name)
+    z.set_title(f"zoom: {t0:g} to {t0 + zoom_s:g} s, one marker a cycle", fontsize=9)
+    z.set_xlabel("t (s)")
+    z.legend(fontsize=8, loc="center left", bbox_to_anchor=(1.0, 0.5))
+    z.grid(alpha=0.3)
+    return fig
+
+
 def report(log: Log, out_dir: str | Path) -> dict:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -60,8 +85,8 @@ def report(log: Log, out_dir: str | Path) -> dict:
 
     t_c = np.array([c["step"] * dt for c in cycles])
     overview = next((tr for tr in traces if tr["t"] < 0), None)
-    # speed with reference and an error inset
-    fig, ax = plt.subplots(figsize=(9, 4.5))
+    # speed with reference, and the error on its own axes below (an inset would cover the data)
+    fig, (ax, ax_err) = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True, height_ratios=[2, 1])
     if overview:
         a = unpack_array(overview["rows"])
         t, w, ref, u = a[:, 0], a[:, 2], a[:, 3], a[:, 4]
@@ -76,13 +101,15 @@ def report(log: Log, out_dir: str | Path) -> dict:
         err_t, err = t_c, ref - w
         u = np.array([unpack_array(c["u"])[-1] for c in cycles]) if cycles else np.zeros(0)
         t = t_c
-    ax.set_xlabel("t (s)")
     ax.set_ylabel("speed (rad/s)")
-    ax.legend(loc="lower right")
-    ins = ax.inset_axes([0.45, 0.5, 0.5, 0.4])
-    ins.plot(err_t, err, lw=0.8, color="tab:red")
-    ins.set_title("error (rad/s)", fontsize=8)
-    ins.tick_params(labelsize=7)
+    ax.legend(loc="lower right")   # the speeds sit near the reference: below them only the start-up
+    ax.grid(alpha=0.3)
+    ax_err.plot(err_t, err, lw=0.8, color="tab:red")
+    ax_err.set_ylabel("error (rad/s)")
+    ax_err.set_xlabel("t (s)")
+    # the start-up's and the steps' errors span +-150 rad/s: symmetric log keeps the rest readable
+    ax_err.set_yscale("symlog", linthresh=1.0)
+    ax_err.grid(alpha=0.3)
     save(fig, "speed.png")
     # control action
     fig, ax = plt.subplots(figsize=(9, 3.5))
@@ -107,14 +134,7 @@ def report(log: Log, out_dir: str | Path) -> dict:
         np.atleast_1d(axes)[0].legend(fontsize=7)
         save(fig, "phase_voltages.png")
     if cycles:
-        g = np.array([c["gains"] for c in cycles])
-        fig, ax = plt.subplots(figsize=(9, 3.5))
-        ax.step(t_c, g[:, 0], where="post", lw=0.8, label="kp (V s/rad)")
-        ax.step(t_c, g[:, 1], where="post", lw=0.8, label="ki (V/rad)")
-        ax.set_xlabel("t (s)")
-        ax.legend()
-        ax.set_title("PI gains")
-        save(fig, "gains.png")
+        save(gains_figure(t_c, np.array([c["gains"] for c in cycles])), "gains.png")
         th = np.array([c["theta"] for c in cycles])
         true = _true_theta(run, t_c)
         fig, axes = plt.subplots(4, 2, figsize=(10, 9), sharex=True)

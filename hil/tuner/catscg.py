@@ -13,6 +13,7 @@ import numpy as np
 
 from hil.models import bldc, dc
 from hil.optim import OptimizerState, hyper_vector, minimize
+from hil.optim.problems import KINDS, evaluate
 from hil.tuner.costs import ID_HEADER, PRED_HEADER, PRED_MODES, prediction_lead, steady_load
 from hil.tuner.dc_costs import dc_prediction_lead, dc_steady_load
 
@@ -113,6 +114,15 @@ class Catscg:
         self._ctx_id = np.zeros(ID_HEADER + self.n_state * (self.n_w + 1) + self.n_w)
         self._ctx_id[:ID_HEADER] = [pp, self.dt, self.n_w, mode]
         cmode = PRED_MODES[pred["constraint"]]
+        # keep the gains in force unless the optimiser's predict a cost lower by this fraction
+        # (0: the paper's loop, always take the optimiser's gains; see keeps())
+        self.keep_unless_better = float(pred.get("keep_unless_better", 0.0))
+        self.keep_margin = float(pred.get("keep_margin", 0.0))   # and by this much (rad^2 s)
+        self._pred_kind_id = KINDS[self.pred_kind]
+        # prediction.load "steady": in steady state the prediction's load is the window's steady load
+        self.steady_load = pred.get("load", "identified") in ("steady", "steady-elite")
+        # "steady-elite": that load also becomes the identification's elite (clipped to its bounds)
+        self.steady_elite = pred.get("load", "identified") == "steady-elite"
         self._ctx_pred = np.zeros(PRED_HEADER + self.n_theta + self.n_state + self.n_f)
         self._ctx_pred[:PRED_HEADER] = [pp, self.pred_dt, self.n_f, pred["u_min_V"], pred["u_max_V"], cmode]
         self._warm_up()
@@ -154,8 +164,14 @@ class Catscg:
         t1 = time.perf_counter_ns()
         p = self._ctx_pred
         nt = self.n_theta
-        p[PRED_HEADER:PRED_HEADER + nt] = ident.x
         x0 = states[-1]
+        th_pred = ident.x
+        if self.steady_load and not _settling(ref, x0):
+            # settled: the prediction holds the load that the drive holds (mean acceleration zero
+            # over the window), which the identification (tau_L <= tau_L_max_Nm) cannot see
+            th_pred = ident.x.copy()
+            th_pred[self._load_index] = self._steady_load(th_pred, states, p[0])
+        p[PRED_HEADER:PRED_HEADER + nt] = th_pred
         if self.n_lead and self._needs_lead(ref, x0):
             h = p[:PRED_HEADER]
             th = ident.x
@@ -168,14 +184,26 @@ class Catscg:
         p[PRED_HEADER + nt + ns:] = ref[self.n_lead:]   # (lead skipped: the reference is constant anyway)
         pred = minimize(self.predictor, self.pred_kind, p, self.k_lo, self.k_hi,
                         self.hyper_pred, self.state, elite=self.gains)
+        gains, extra = pred.x, {}
+        if self.keep_unless_better > 0.0 or self.keep_margin > 0.0:
+            # the gains in force, predicted over the same horizon with the same identified model
+            cur_cost, cur_viol = evaluate(self._pred_kind_id, self.gains, p)
+            kept = keeps(pred.cost, pred.violations, cur_cost, cur_viol, self.keep_unless_better, self.keep_margin)
+            if kept:
+                gains = self.gains.copy()
+            extra = {"current_cost": float(cur_cost), "current_violations": float(cur_viol), "kept": kept}
         t2 = time.perf_counter_ns()
         self.theta = ident.x
-        self.gains = pred.x
+        if self.steady_elite and th_pred is not ident.x:
+            self.theta = th_pred.copy()
+            li = self._load_index
+            self.theta[li] = min(max(self.theta[li], self.id_lo[li]), self.id_hi[li])
+        self.gains = gains
         return Cycle(
             step=step, state_before=before, theta_before=theta_before, gains_before=gains_before,
-            theta=ident.x.tolist(), id_cost=ident.cost, gains=pred.x.tolist(), pred_cost=pred.cost,
+            theta=ident.x.tolist(), id_cost=ident.cost, gains=gains.tolist(), pred_cost=pred.cost,
             pred_violations=pred.violations, evaluations=ident.evaluations + pred.evaluations,
-            id_us=(t1 - t0) / 1e3, pred_us=(t2 - t1) / 1e3,
+            id_us=(t1 - t0) / 1e3, pred_us=(t2 - t1) / 1e3, extra=extra,
         )
 
     def _needs_lead(self, ref: np.ndarray, x0: np.ndarray) -> bool:
@@ -190,6 +218,21 @@ class Catscg:
         self.state = OptimizerState.restore(state_before)
         self.theta = np.array(theta_before, dtype=np.float64)
         self.gains = np.array(gains_before, dtype=np.float64)
+
+
+def keeps(new_cost: float, new_viol: float, cur_cost: float, cur_viol: float, fraction: float,
+          margin: float = 0.0) -> bool:
+    """Whether the tuner keeps the gains in force (predicted cost cur_cost, violation cur_viol)
+    rather than the optimiser's (new_cost, new_viol): a feasible new set must predict a cost
+    lower than (1 - fraction) * cur_cost - margin; against infeasible gains in force a feasible set always
+    wins, and between infeasible sets the lower violation does (the feasibility rules)."""
+    if cur_viol > 0.0 or new_viol > 0.0:
+        if new_viol == 0.0:
+            return False
+        if cur_viol == 0.0:
+            return True
+        return not new_viol < cur_viol
+    return not new_cost < (1.0 - fraction) * cur_cost - margin
 
 
 def _settling(ref: np.ndarray, x0: np.ndarray) -> bool:

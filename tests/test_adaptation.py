@@ -1,0 +1,71 @@
+"""Issue 13: gain changes that earn their keep (prediction.keep_unless_better / keep_margin,
+prediction.load steady | steady-elite) and the adaptation campaign's fixed baselines, on real runs."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from hil.config import build_run
+from hil.simulate import run_closed_loop
+from hil.tuner.catscg import keeps
+
+
+def test_keeps_rule():
+    # feasible pair: the new set must predict below (1 - fraction) cur - margin
+    assert keeps(0.96, 0.0, 1.0, 0.0, 0.05)          # 4 % better: below the 5 % threshold, kept
+    assert not keeps(0.94, 0.0, 1.0, 0.0, 0.05)      # 6 % better: taken
+    assert keeps(0.5, 0.0, 1.0, 0.0, 0.0, margin=0.6)
+    assert not keeps(0.3, 0.0, 1.0, 0.0, 0.0, margin=0.6)
+    assert keeps(1.0, 0.0, 1.0, 0.0, 0.0)            # no improvement at all: kept even at 0
+    # feasibility rules: a feasible set beats infeasible gains in force, never the reverse
+    assert not keeps(5.0, 0.0, 1.0, 2.0, 0.5)
+    assert keeps(0.1, 1.0, 1.0, 0.0, 0.0)
+    assert not keeps(1.0, 1.0, 1.0, 3.0, 0.0) and keeps(1.0, 3.0, 1.0, 3.0, 0.0)
+
+
+def _run(sets, scenario="doc", seed=1):
+    return run_closed_loop(build_run(scenario=scenario, seed=seed, tuner="catscg", sets=sets))
+
+
+def test_options_off_reproduce_the_old_default_bit_for_bit():
+    """keep_unless_better 0, keep_margin 0, load identified, tau_L <= 0.05 N m: the default tuner as it
+    was before these options (commit 815b41c: doc seed 1 ISE 28.094365131882142), every cycle's gains
+    the optimiser's, nothing evaluated beside them."""
+    r = _run(["tuner.prediction.keep_margin=0", "tuner.prediction.keep_unless_better=0",
+              "tuner.prediction.load=identified", "tuner.identification.tau_L_max_Nm=0.05"])
+    assert r.ise == 28.094365131882142
+    assert all(c.extra == {} for c in r.cycles)
+
+
+def test_keep_margin_keeps_gains_below_the_threshold():
+    r = _run(["tuner.prediction.keep_margin=1e-4"])
+    kept = [c for c in r.cycles if c.extra["kept"]]
+    taken = [c for c in r.cycles if not c.extra["kept"]]
+    assert kept and taken
+    for c in kept:
+        assert c.gains == c.gains_before
+        assert c.pred_cost >= c.extra["current_cost"] - 1e-4
+    for c in taken:
+        assert c.pred_cost < c.extra["current_cost"] - 1e-4
+        assert c.gains != c.gains_before
+    # the gains in force are the elite of the optimiser: it never predicts them worse than its best
+    assert all(c.pred_cost <= c.extra["current_cost"] for c in r.cycles)
+
+
+def test_fraction_one_never_moves_the_gains():
+    r = _run(["tuner.prediction.keep_unless_better=1.0"], scenario="noc")
+    assert all(c.gains == [50.0, 50.0] for c in r.cycles)
+    assert r.final_gains == [50.0, 50.0]
+
+
+def test_steady_elite_carries_the_load_the_drive_holds():
+    """doc: 1 N m from 0.5 to 2.5 s, which the paper's tau_L <= 0.05 N m cannot see; with
+    steady-elite the elite's tau_L (Theta_7) follows the held load in steady state; while the speed
+    settles after a step the identified Theta is handed on unchanged."""
+    r = _run([])
+    t = np.array([c.step for c in r.cycles[:-1]]) * 5e-6
+    handed = np.array([c.theta_before[6] for c in r.cycles[1:]])
+    assert abs(np.median(handed[(t > 0.6) & (t < 2.4)]) - 1.0) < 0.2
+    assert np.median(handed[(t > 0.1) & (t < 0.45)]) < 0.2
+    unchanged = sum(n.theta_before == c.theta for c, n in zip(r.cycles, r.cycles[1:], strict=False))
+    assert 0 < unchanged < len(r.cycles) // 2
