@@ -18,7 +18,6 @@ fault (Axis_Error 0x800, Controller_Error_Flag) and keeps regulating until Clear
 
 from __future__ import annotations
 
-import binascii
 import logging
 import math
 import time
@@ -95,6 +94,7 @@ class Drive:
         self.lag_s = 0.0     # real time: how far simulated time has fallen behind the wall clock (s)
         self.fallback_lag_s: float | None = None   # lag_s when the drive entered fallback
         self.ise_at_fallback = 0.0
+        self.applied: list[tuple[int, int, float, float]] = []   # (seq, sample, kp, ki) of every gains applied
         self.realtime: dict | None = None   # real time: lag_ms {p50, p99, max}, overruns, behind_ms
         self.cpu_s = 0.0                     # CPU time of the drive's thread over the scenario (s)
         self.run_wall_s = 0.0                # wall time of the scenario (s)
@@ -231,7 +231,7 @@ class Drive:
             seq = self.next_seq
         else:
             seq, crc = armed
-            if crc is not None and binascii.crc_hqx(bytes(f.raw.data), 0xFFFF) != crc:
+            if crc is not None and P.gains_crc(seq, bytes(f.raw.data)) != crc:
                 self.counters["unpaired_gains"] += 1
                 log.warning("gains frame [%s] fails Gains_Seq %d's CRC: dropped", bytes(f.raw.data).hex(), seq)
                 return
@@ -356,6 +356,7 @@ class Drive:
         seq, kp, ki = self.pending
         self.pending = None
         self.runner.gains = np.array([kp, ki])
+        self.applied.append((seq, self.runner.k, kp, ki))
         self._ack(seq, 0)
 
     def _ack(self, seq: int, result: int) -> None:
@@ -501,7 +502,7 @@ class Drive:
 
     def _await_answer(self, seq: int) -> None:
         if self.announce_waits:
-            self.send("Lockstep_Await", {"X_Await_Window_Seq": seq})
+            self.send("Lockstep_Await", {"X_Await_Window_Seq": seq, "X_Await_Sample": self.runner.k & 0xFFFFFFFF})
         t_end = time.monotonic() + self.link["answer_timeout_s"]
         try:
             while seq not in self.answered:

@@ -6,7 +6,6 @@ for python-can's in-process virtual bus, a thread) only when asked to.
 
 from __future__ import annotations
 
-import binascii
 import collections
 import logging
 import subprocess
@@ -116,6 +115,8 @@ class Host:
         self.answered: collections.deque[int] = collections.deque(maxlen=64)   # windows answered, newest last
         self.clear_due = False      # the drive's watchdog fell back: clear it with the next answer
         self.clears = 0             # Clear_Errors sent after a watchdog fallback
+        self.start_sent: float | None = None   # when the start command was last sent (monotonic s)
+        self.start_retries = 0
         self.faults = bus if isinstance(bus, FaultBus) else None
         if self.faults is not None:
             if bench["time_mode"] == "lockstep":   # faults timed on the simulated clock
@@ -137,6 +138,7 @@ class Host:
     def start(self) -> None:
         self.link.start_heartbeat(self.link_cfg["host_heartbeat_period_s"])
         self.link.send("Set_Axis_State", {"Axis_Requested_State": P.CLOSED_LOOP})
+        self.start_sent = time.monotonic()
         if self.faults is not None:
             self.faults.start_clock()
         self.t_start = time.perf_counter()
@@ -187,6 +189,7 @@ class Host:
                 self._answer_incomplete()
         elif f.name == "Lockstep_Await":
             seq = int(f.signals["X_Await_Window_Seq"])
+            res.last_sample = max(res.last_sample, int(f.signals["X_Await_Sample"]))   # (the faults' clock)
             if seq not in self.answered:   # lost on the way, or part of it: the drive waits for us
                 self.asm.abandon_open()
                 self._answer_incomplete()
@@ -200,6 +203,12 @@ class Host:
             if f.signals["Trajectory_Done_Flag"] and f.signals["Axis_State"] == P.IDLE and res.windows:
                 res.done = True
                 return True
+            if f.signals["Axis_State"] == P.IDLE and not res.windows and self.start_sent is not None \
+                    and time.monotonic() - self.start_sent > 0.25:
+                log.warning("the drive is still idle: start command sent again (the first lost?)")
+                self.start_retries += 1
+                self.link.send("Set_Axis_State", {"Axis_Requested_State": P.CLOSED_LOOP})
+                self.start_sent = time.monotonic()
             if f.signals["Axis_Error"] & P.ERROR_WATCHDOG_TIMER_EXPIRED and self.link_cfg["clear_errors"] == "auto":
                 # the drive fell back (it did not hear us for a while): resume tuning. In lockstep
                 # with the next answer (at a simulated instant), in real time at once
@@ -250,7 +259,7 @@ class Host:
                 name, signals = "Exact_Gains", {"X_Kp": float(c.gains[0]), "X_Ki": float(c.gains[1])}
             else:
                 name, signals = "Set_Vel_Gains", {"Vel_Gain": c.gains[0], "Vel_Integrator_Gain": c.gains[1]}
-            crc = binascii.crc_hqx(P.layout(name).packer.encode(signals), 0xFFFF)   # pairs it with its number
+            crc = P.gains_crc(seq, P.layout(name).packer.encode(signals))   # pairs it with its number
             self.link.send("Bench_Host", {"Host_Mux": P.HOST_GAINS_SEQ, "Gains_Seq": seq, "Gains_Crc": crc,
                                           "Gains_Crc_Valid": 1})
             self.link.send(name, signals)
@@ -307,6 +316,7 @@ class Host:
             "cpu_steal_ms": self._steal_ms(),
             "incomplete_windows": self.asm.incomplete_windows,   # never tuned on (frames lost)
             "clear_errors_sent": self.clears,
+            "start_retries": self.start_retries,
             **({"faults": self.faults.summary()} if self.faults is not None else {}),
             # CPU time of this process over the run (s), and as % of one core
             "host": {"cpu_s": round(cpu, 4), "cpu_pct": round(100.0 * cpu / wall, 1) if wall else None},

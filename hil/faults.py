@@ -9,7 +9,8 @@ are never faulted on the way in: on udp_multicast a sender hears its own frames)
 
 Per direction, optionally only for some messages (`messages`: DBC names or ids): drop (a rate,
 in bursts of drop_burst frames), duplicate, reorder (the frame is held back behind the next
-reorder_window frames of its sender), corrupt (a flipped bit that CAN's CRC catches: the frame
+reorder_window frames of its sender's burst, and goes at the latest when the burst ends: the
+sender waits for frames, or no more come), corrupt (a flipped bit that CAN's CRC catches: the frame
 is lost, an error frame; or, with corrupt_mode deliver, delivered wrong to exercise the
 protocol's own checks), delay (delay_s plus a uniform jitter up to jitter_s), and a silence
 (every frame lost from at_s for for_s). A babbling node floods frames of one id at rate_hz; it
@@ -120,6 +121,17 @@ class FaultBus(can.BusABC):
         base = m.arbitration_id & ~(P.NODE_MASK << P.NODE_SHIFT) if not m.is_extended_id else m.arbitration_id
         return (lay is not None and lay.name in names) or m.arbitration_id in ids or base in ids
 
+    def _exempt(self, direction: str, m: can.Message, lay) -> bool:
+        """Frames no fault applies to: the emulation's own lockstep handshake (not bus traffic), in
+        lockstep the host's heartbeat (wall-timed: it means nothing in simulated time), and the
+        frames outside `messages`."""
+        if lay is not None and lay.name in ("Lockstep_Sync", "Lockstep_Await"):
+            return True
+        if self.lockstep and lay is not None and lay.name == "Bench_Host" and len(m.data) and \
+                m.data[0] == P.HOST_HEARTBEAT:
+            return True
+        return not self._applies(direction, m, lay)
+
     def _stream(self, direction: str, m: can.Message, lay) -> list:
         mux = None
         if lay is not None and lay.packer.mux is not None and len(m.data) == lay.length:
@@ -152,11 +164,6 @@ class FaultBus(can.BusABC):
     def _fate(self, direction: str, m: can.Message) -> list[tuple[can.Message, float]]:
         """What becomes of frame m: the frames to deliver, each with its delay (s); [] when lost."""
         lay = self._layout(m)
-        if not self._applies(direction, m, lay):
-            return [(m, 0.0)]
-        if self.lockstep and lay is not None and lay.name == "Bench_Host" and len(m.data) and \
-                m.data[0] == P.HOST_HEARTBEAT:
-            return [(m, 0.0)]     # wall-timed: it means nothing in simulated time
         c = self.cfg[direction]
         s = self._stream(direction, m, lay)
         u = [s[0].random() for _ in range(8)]     # a fixed number of draws: settings never reshuffle a stream
@@ -218,6 +225,11 @@ class FaultBus(can.BusABC):
         """The frames to deliver now that m passes the layer: m's fate, then the held frames whose
         wait ends with it (a held frame is delivered behind the next reorder_window frames of its
         sender's thread, whatever becomes of those)."""
+        lay = self._layout(m)
+        if self._exempt(direction, m, lay):
+            if lay is not None and lay.name.startswith("Lockstep_"):
+                self.counts[direction]["handshake"] += 1   # (heartbeats pass uncounted: wall-timed)
+            return [(m, 0.0)]
         self.counts[direction]["offered"] += 1
         fate = self._fate(direction, m)
         key = (direction, threading.get_ident())
@@ -240,7 +252,7 @@ class FaultBus(can.BusABC):
         now = self.clock()
         if now < b["at_s"]:
             return
-        due = int((min(now, b["at_s"] + b["for_s"]) - b["at_s"]) * b["rate_hz"]) + 1
+        due = int((min(now, b["at_s"] + b["for_s"]) - b["at_s"]) * b["rate_hz"] + 1e-9) + 1   # one at at_s
         for _ in range(min(due - self._babble_sent, 200)):
             m = can.Message(arbitration_id=b["id"], data=bytes(8), is_extended_id=False)
             try:
@@ -264,13 +276,31 @@ class FaultBus(can.BusABC):
         with self._lock:
             self._flush()
             for m, delay in self._pass("host_to_drive", msg):
-                if delay > 0:
-                    heapq.heappush(self._delayed["host_to_drive"], (time.monotonic() + delay, next(self._order), m))
-                else:
-                    self.inner.send(m, timeout)
+                self._send_later(m, delay, timeout)
+
+    def _send_later(self, m: can.Message, delay: float, timeout: float | None = None) -> None:
+        if delay > 0:
+            heapq.heappush(self._delayed["host_to_drive"], (time.monotonic() + delay, next(self._order), m))
+        else:
+            self.inner.send(m, timeout)
+
+    def _receive_later(self, m: can.Message, delay: float) -> None:
+        if delay > 0:
+            heapq.heappush(self._delayed["drive_to_host"], (time.monotonic() + delay, next(self._order), m))
+        else:
+            self._ready.append(m)
+
+    def _release(self, direction: str, thread: int) -> list[tuple[can.Message, float]]:
+        """Every frame held back in a burst that has ended (the sender waits, or nothing more came)."""
+        out = [x for h in self._held.pop((direction, thread), []) for x in h[0]]
+        self.counts[direction]["delivered"] += len(out)
+        return out
 
     def _recv_internal(self, timeout: float | None):
         t_end = None if timeout is None else time.monotonic() + timeout
+        with self._lock:   # this thread's burst of frames has ended: what it held back goes now
+            for m, delay in self._release("host_to_drive", threading.get_ident()):
+                self._send_later(m, delay)
         while True:
             with self._lock:
                 self._flush()
@@ -284,6 +314,12 @@ class FaultBus(can.BusABC):
             if self.cfg["babble"]["rate_hz"]:
                 wait = 0.001 if wait is None else min(wait, 0.001)
             m = self.inner.recv(wait)
+            if m is None:
+                with self._lock:   # nothing more came: the drive's burst has ended
+                    for held, delay in self._release("drive_to_host", threading.get_ident()):
+                        self._receive_later(held, delay)
+                    if self._ready:
+                        continue
             if m is not None:
                 with self._lock:
                     lay = self._layout(m)
@@ -291,20 +327,19 @@ class FaultBus(can.BusABC):
                         self._ready.append(m)    # our own frame (udp_multicast echoes): not the drive's
                     else:
                         for m2, delay in self._pass("drive_to_host", m):
-                            if delay > 0:
-                                heapq.heappush(self._delayed["drive_to_host"],
-                                               (time.monotonic() + delay, next(self._order), m2))
-                            else:
-                                self._ready.append(m2)
+                            self._receive_later(m2, delay)
                 continue
             if t_end is not None and time.monotonic() >= t_end:
                 return None, False
 
     def summary(self) -> dict:
-        """Injected faults by kind and direction, and the frames still held when asked."""
-        out = {d: dict(sorted(self.counts[d].items())) for d in DIRECTIONS}
-        out["undelivered"] = sum(len(h) for h in self._delayed.values()) + sum(
-            len(x) for held in self._held.values() for x in held)
+        """Per direction: frames offered to the layer and delivered by it, the faults by kind, and
+        `held`, the frames still held back (reordered or delayed) when asked."""
+        out = {}
+        for d in DIRECTIONS:
+            held = len(self._delayed[d]) + sum(len(h[0]) for (dd, _t), hs in self._held.items() if dd == d
+                                               for h in hs)
+            out[d] = dict(sorted(self.counts[d].items()), held=held)
         return out
 
     def shutdown(self) -> None:

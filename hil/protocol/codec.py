@@ -10,6 +10,7 @@ check raises ProtocolError with the Error_Code the drive reports back.
 
 from __future__ import annotations
 
+import binascii
 import math
 from dataclasses import dataclass
 from functools import lru_cache
@@ -162,6 +163,12 @@ def signal_range(message: str, signal: str) -> tuple[float, float]:
 def signal_scale(message: str, signal: str) -> float:
     """Resolution of a signal (its DBC scale)."""
     return float(database().get_message_by_name(message).get_signal_by_name(signal).scale)
+
+
+def gains_crc(seq: int, payload: bytes) -> int:
+    """Gains_Crc: CRC-16/CCITT (initial 0xFFFF) of the gains number (2 bytes, little-endian) and
+    the gains frame's data bytes: a gains frame pairs only with its own Gains_Seq."""
+    return binascii.crc_hqx((seq & 0xFFFF).to_bytes(2, "little") + bytes(payload), 0xFFFF)
 
 
 def finite(*values: float) -> bool:
