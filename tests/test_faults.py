@@ -307,3 +307,50 @@ def test_no_fault_crashes_the_drive_or_applies_a_bad_or_stale_gain(d2h, h2d, jit
         unread = len(bus._ready)
         passed = fb["drive_to_host"].get("delivered", 0) + fb["drive_to_host"].get("handshake", 0)
         assert link["rx"] + link["ignored"] + link["rejected"] == passed - unread
+
+
+# ------------------------------------------------------------------------------------------ record
+
+def test_a_recorded_fault_run_audits_ok_because_its_faults_are_in_the_record(tmp_path):
+    """Lost answers in the record: the audit explains each unacknowledged set of gains by the
+    recorded fault that hit it, and reports the same record without its /faults channel as wrong."""
+    from hil.record.audit import audit
+    from hil.record.reader import read_log
+    from hil.record.replay import replay
+
+    path = tmp_path / "faults.mcap"
+    args = [str(BIN / "hil"), "bench", "--config", str(CONFIG), "--spawn-drive", "--json", "--record", str(path),
+            "--set", f"bus.channel={_channel()}", "--set", "faults.host_to_drive.drop_rate=0.02",
+            "--set", "faults.drive_to_host.drop_rate=0.01"]
+    r = subprocess.run(args, capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    log = read_log(path)
+    events = log.topic("/faults")
+    injected = out["faults"]["host_to_drive"]["dropped"] + out["faults"]["drive_to_host"]["dropped"]
+    assert len(events) == injected > 0 and {e["kind"] for e in events} == {"dropped"}
+    a = audit(log)
+    assert a["ok"], a["problems"]
+    assert a["unacked"] == out["unacked"] == a["unacked_by_injected_faults"] > 0
+    assert a["injected"] == {"dropped": injected}
+    assert replay(log)["mismatches"] == 0
+    log.messages.pop("/faults")
+    b = audit(log)
+    assert not b["ok"] and b["problem_count"] == out["unacked"]
+    assert len(b["problems"]) == 1 and f"(and {out['unacked'] - 1} more like it)" in b["problems"][0]   # one line
+
+
+def test_a_passive_log_without_directions_audits_frames_by_id(tmp_path):
+    """python-can's own can.Logger writes no direction: Set_Vel_Gains is still a gains frame (never
+    'unknown'), and the unacknowledged ones make one finding with its count."""
+    from hil.record.audit import audit
+    from hil.record.reader import read_log
+
+    path = tmp_path / "passive.mcap"
+    with can.Logger(str(path)) as logger:
+        for i in range(50):
+            logger.on_message_received(can.Message(arbitration_id=0x1B, data=struct.pack("<ff", 1.0 + i, 2.0),
+                                                   is_extended_id=False, timestamp=float(i)))
+    a = audit(read_log(path))
+    assert a["frames"] == 50 and a["problem_count"] == 50 and not any("unknown" in p for p in a["problems"])
+    assert a["problems"] == ["gains seq 0 (tx frame 0) never acknowledged (and 49 more like it)"]

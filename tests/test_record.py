@@ -153,11 +153,13 @@ def test_killed_run_leaves_a_readable_truncated_record(tmp_path):
 def test_exports_read_back_with_python_can(bench_log, tmp_path, fmt, suffix):
     out = tmp_path / f"run{suffix}"
     assert main(["export", str(bench_log), "--format", fmt, "--out", str(out)]) == 0
-    recorded = read_log(bench_log).topic("/can/frames")
+    recorded = sorted(read_log(bench_log).topic("/can/frames"), key=lambda f: f["timestamp"])   # (stable)
     back = list(can.LogReader(str(out)))
     assert len(back) == len(recorded)
     assert [bytes(m.data) for m in back] == [bytes(f["data"]) for f in recorded]
     assert [m.arbitration_id for m in back] == [f["id"] for f in recorded]
+    stamps = [m.timestamp for m in back]
+    assert stamps == sorted(stamps)     # in time order, as can-utils and other tools expect
 
 
 def test_cantools_decodes_the_candump_export(bench_log, tmp_path):

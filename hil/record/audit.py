@@ -8,11 +8,19 @@
 - the metrics recomputed from the record (cycles, deadline misses, frame counts, bus load, the
   drive's last reported ISE) match the recorded summary.
 A file cut short by a crash is reported as truncated, not corrupt.
+
+A run with injected faults (the /faults channel, hil.faults) audits ok when everything amiss is
+explained by them: an unacknowledged set of gains is injected when a recorded fault hit its
+Gains_Seq, its gains frame or its acknowledgement; what no fault explains stays a problem.
+Frames are decoded by id whatever their recorded direction (a passive log has none), and a
+finding repeated many times is reported once with its count.
 """
 
 from __future__ import annotations
 
+import re
 import struct
+from collections import Counter
 
 import can
 
@@ -47,10 +55,23 @@ def audit(log: Log) -> dict:
     codec = P.Codec(cfg.get("node_id", 0))
     bitrate = cfg.get("link", {}).get("bitrate", 1e6)
 
+    faults = log.topic("/faults")
+    hit = {(e["id"], e["data"]) for e in faults}          # frames a fault touched, as sent
+    acks_hit = set()                                      # gains seqs whose acknowledgement a fault touched
+    for e in faults:
+        if e["direction"] == "drive_to_host":
+            try:
+                f = codec.decode(can.Message(arbitration_id=e["id"], data=bytes.fromhex(e["data"]),
+                                             is_extended_id=e["id"] > 0x7FF))
+            except P.ProtocolError:
+                continue
+            if f is not None and f.name == "Bench_Drive" and f.signals.get("Drive_Mux") == P.MUX_ACK:
+                acks_hit.add(int(f.signals["Ack_Seq"]))
+    pair_frames: dict[int, list] = {}   # gains seq -> (id, data hex) of its Gains_Seq and gains frame
     gaps = []
     expected = {"tx": 0, "rx": 0}
     busy = 0.0
-    armed = None
+    armed = armed_frame = None
     next_seq = 0
     sets: dict[int, tuple] = {}      # gains seq -> (kp, ki, frame counter)
     acks: dict[int, tuple] = {}      # gains seq -> (result, effect sample)
@@ -74,8 +95,10 @@ def audit(log: Log) -> dict:
         s = f.signals
         if f.name == "Bench_Host" and s.get("Host_Mux") == P.HOST_GAINS_SEQ:
             armed = int(s["Gains_Seq"])
+            armed_frame = (m.arbitration_id, bytes(m.data).hex())
         elif f.name in ("Set_Vel_Gains", "Exact_Gains"):
             seq = armed if armed is not None else next_seq
+            pair_frames[seq] = [(m.arbitration_id, bytes(m.data).hex())] + ([armed_frame] if armed is not None else [])
             armed, next_seq = None, (seq + 1) & 0xFFFF
             exact = f.name == "Exact_Gains"
             sets[seq] = (s["X_Kp" if exact else "Vel_Gain"], s["X_Ki" if exact else "Vel_Integrator_Gain"],
@@ -88,8 +111,10 @@ def audit(log: Log) -> dict:
             last_ise = float(s["X_ISE"])
 
     unacked = sorted(seq for seq in sets if seq not in acks)
+    injected = [seq for seq in unacked if seq in acks_hit or any(p in hit for p in pair_frames.get(seq, ()))]
     for seq in unacked:
-        problems.append(f"gains seq {seq} (tx frame {sets[seq][2]}) never acknowledged")
+        if seq not in injected:
+            problems.append(f"gains seq {seq} (tx frame {sets[seq][2]}) never acknowledged")
     window_step = {c["gains_seq"]: c["step"] for c in cycles if c.get("gains_seq") is not None}
     misses = 0
     out_of_bounds = []
@@ -138,6 +163,7 @@ def audit(log: Log) -> dict:
     sim_s = summary.get("sim_s") or 0.0
     recomputed["bus_load_pct"] = 100.0 * busy / sim_s if sim_s and frames else None
     recomputed["ise_from_metrics"] = last_ise
+    findings = _summarise(problems)
     return {
         "ok": not problems and not log.truncated,
         "truncated": log.truncated,
@@ -148,7 +174,17 @@ def audit(log: Log) -> dict:
         "deadline_misses": misses,
         "out_of_bounds": len(out_of_bounds),
         "recomputed": recomputed,
-        "problems": problems[:50],
+        "problems": findings[:50],
         "problem_count": len(problems),
+        "injected": dict(sorted(Counter(e["kind"] for e in faults).items())),
+        "unacked_by_injected_faults": len(injected),
         "reader_stopped_at": log.error,
     }
+
+
+def _summarise(problems: list[str]) -> list[str]:
+    """Each kind of finding once: alone as it is, repeated as its first instance and a count."""
+    kinds: dict[str, list[str]] = {}
+    for p in problems:
+        kinds.setdefault(re.sub(r"[-+]?\d[\d.e+-]*", "N", p), []).append(p)
+    return [v[0] if len(v) == 1 else f"{v[0]} (and {len(v) - 1} more like it)" for v in kinds.values()]

@@ -13,14 +13,16 @@ WRITERS = {"candump": can.CanutilsLogWriter, "asc": can.ASCWriter, "blf": can.BL
 
 
 def frames_of(log: Log) -> list[can.Message]:
-    """The recorded frames as python-can messages (rx direction marked is_rx)."""
+    """The recorded frames as python-can messages (rx direction marked is_rx), in timestamp
+    order (the record holds them in the order they were written: a host may write what it sent
+    before frames the drive sent earlier)."""
     out = []
     for rec in log.topic("/can/frames"):
         m = _msg(rec)
         m.is_rx = rec["direction"] == "rx"
         m.channel = rec.get("channel") or "can0"
         out.append(m)
-    return out
+    return sorted(out, key=lambda m: m.timestamp)   # (stable: equal stamps keep the record's order)
 
 
 def export(log: Log, fmt: str, out: str | Path) -> int:
