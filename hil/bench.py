@@ -190,7 +190,7 @@ class Host:
         elif f.name == "Lockstep_Await":
             seq = int(f.signals["X_Await_Window_Seq"])
             res.last_sample = max(res.last_sample, int(f.signals["X_Await_Sample"]))   # (the faults' clock)
-            if seq not in self.answered:   # lost on the way, or part of it: the drive waits for us
+            if seq not in self.answered and seq not in self.asm.inferred:   # lost, or part of it: the drive waits
                 self.asm.abandon_open()
                 self._answer_incomplete()
                 if seq not in self.answered:   # nothing of it arrived at all
@@ -224,9 +224,10 @@ class Host:
             log.info("drive in watchdog fallback: Clear_Errors")
             self.link.send("Clear_Errors")
 
-    def _keep(self, seq: int) -> None:
+    def _keep(self, seq: int, inferred: bool = False) -> None:
         """Answer window seq with no new gains."""
-        self.answered.append(seq)
+        if not inferred:
+            self.answered.append(seq)
         self.link.send("Bench_Host", {"Host_Mux": P.HOST_CYCLE_DONE, "Done_Window_Seq": seq, "Keep_Gains": 1})
 
     def _answer_incomplete(self) -> None:
@@ -235,7 +236,9 @@ class Host:
         for seq in self.asm.take_incomplete():
             if seq not in self.answered:
                 log.warning("window %d incomplete (frames lost): keeping the gains", seq)
-                self._keep(seq)
+                # (a window inferred from its end frame is not marked answered: its number is a guess,
+                # and should the window itself come, it is answered again; a drive ignores the repeat)
+                self._keep(seq, inferred=seq in self.asm.inferred)
 
     def _answer(self, w: P.Window) -> None:
         res = self.result

@@ -334,6 +334,11 @@ def test_a_recorded_fault_run_audits_ok_because_its_faults_are_in_the_record(tmp
     assert a["unacked"] == out["unacked"] == a["unacked_by_injected_faults"] > 0
     assert a["injected"] == {"dropped": injected}
     assert replay(log)["mismatches"] == 0
+    from hil.report.plots import report
+
+    rep = report(log, tmp_path / "report")
+    assert "speed.png" in rep["files"]
+    assert f'"dropped": {out["faults"]["host_to_drive"]["dropped"]}' in (tmp_path / "report/summary.md").read_text()
     log.messages.pop("/faults")
     b = audit(log)
     assert not b["ok"] and b["problem_count"] == out["unacked"]

@@ -265,7 +265,8 @@ class WindowAssembler:
     Counts frames lost: a window whose header announced N samples but did not complete before
     the next header (lost_frames: its missing frames), or a gap in window sequence numbers
     (lost_windows). Window frames that arrive without their header (it was lost) are orphans:
-    they arrived, so frames_lost() does not count them.
+    they arrived, so frames_lost() does not count them. A frame repeated on the bus (the same id
+    and bytes as one of the window's) is counted as repeated_frames and otherwise ignored.
     """
 
     def __init__(self):
@@ -277,6 +278,9 @@ class WindowAssembler:
         self.incomplete_windows = 0      # windows announced (or inferred) that never completed
         self._incomplete: list[int] = []  # their sequence numbers, not yet taken by the host
         self._inferred = None            # the last sequence number inferred for a headerless window
+        self.inferred: set[int] = set()  # windows inferred from their end frame (their header lost)
+        self.repeated_frames = 0
+        self._recent: set = set()        # (id, bytes) of the frames of the window being assembled
         self._window_frames = MAX_CLASSIC_SAMPLES + 2   # frames per window (header included), as last seen
 
     def frames_lost(self) -> int:
@@ -286,7 +290,12 @@ class WindowAssembler:
 
     def feed(self, f: Frame) -> Window | None:
         s = f.signals
+        key = (f.raw.arbitration_id, bytes(f.raw.data))
+        if key in self._recent:
+            self.repeated_frames += 1
+            return None
         if f.name == "Bench_Drive" and s["Drive_Mux"] == MUX_HEADER:
+            self._recent = {key}
             self._abandon()
             if self.last_seq is not None:
                 gap = (s["Window_Seq"] - self.last_seq - 1) & 0xFFFF
@@ -307,8 +316,11 @@ class WindowAssembler:
                     # the end of a window whose header was lost: it is the one after the last we know
                     seq = ((self.last_seq if self._inferred is None else self._inferred) + 1) & 0xFFFF
                     self._inferred = seq
+                    self.inferred.add(seq)
                     self._mark_incomplete(seq)
+            self._recent.add(key)
             return None
+        self._recent.add(key)
         if f.name == "Exact_Sample":
             c["exact"] = True
             self._window_frames = c["n1"] + 1

@@ -110,6 +110,15 @@ def report(log: Log, out_dir: str | Path) -> dict:
     # the start-up's and the steps' errors span +-150 rad/s: symmetric log keeps the rest readable
     ax_err.set_yscale("symlog", linthresh=1.0)
     ax_err.grid(alpha=0.3)
+    faults = log.topic("/faults")
+    if faults:   # injected faults (hil.faults) as ticks on the time axis of the error, by kind
+        kinds = sorted({e["kind"] for e in faults})
+        colours = plt.cm.tab10(np.arange(len(kinds)) % 10)
+        for kind, c in zip(kinds, colours, strict=True):
+            ts = [e["t"] for e in faults if e["kind"] == kind]
+            ax_err.plot(ts, np.full(len(ts), 0.04), "|", ms=9, mew=1.0, color=c, label=f"{kind} ({len(ts)})",
+                        transform=ax_err.get_xaxis_transform())   # along the bottom edge, off the data
+        ax_err.legend(loc="upper right", fontsize=7, title="injected faults", title_fontsize=7)
     save(fig, "speed.png")
     # control action
     fig, ax = plt.subplots(figsize=(9, 3.5))
@@ -179,6 +188,9 @@ def report(log: Log, out_dir: str | Path) -> dict:
             md.append(f"- {k}: {summary[k]}")
     if "cycle_us" in summary:
         md.append(f"- cycle_us: {json.dumps(summary['cycle_us'])}")
+    for k in ("incomplete_windows", "faults"):
+        if summary.get(k):
+            md.append(f"- {k}: {json.dumps(summary[k])}")
     md += ["", *[f"![{f}]({f})" for f in files]]
     (out / "summary.md").write_text("\n".join(md) + "\n")
     files.append("summary.md")
