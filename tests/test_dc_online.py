@@ -47,7 +47,8 @@ def test_dc_identification_cost_is_zero_at_the_true_model_on_a_clean_window():
 @pytest.mark.parametrize("identifier", ["code", "rcoa"])
 def test_dc_closed_loop_tracks_the_reference(identifier):
     """With the prediction over the whole period, the tuned DC loop holds each step within 1 %."""
-    cfg = build_run(motor="dc", tuner="catscg", sets=[f"tuner.identifier={identifier}"])
+    cfg = build_run(motor="dc", sets=[f"tuner.identifier={identifier}"])    # its own tuner: catscg-dc
+    assert "catscg-dc.yaml" in cfg["sources"]["tuner"]
     r = run_closed_loop(cfg, decimate=100)
     assert len(r.cycles) == 600
     t, w, ref = r.trace[:, 0], r.trace[:, 7], r.trace[:, 8]

@@ -8,6 +8,7 @@ K: 1.85              # torque / back-EMF coefficient, V s/rad
 TL: 15.0             # load torque, N m
 u_limit_V: 250.0     # drive output saturation, V
 default_scenario: dc-steps   # the scenario a run of this motor uses unless it names one
+default_tuner: catscg-dc     # the tuner it uses unless one is named (configs/tuner/catscg-dc.yaml)
 initial_state: {ia_A: 22.8284, w_rad_s: 122.3259}   # section 3.2
 ranges:              # Table 17
   Ra: [0.1, 0.8]

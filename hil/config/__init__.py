@@ -47,7 +47,8 @@ BLDC_MOTOR = Fields({
     "kind": Choice("bldc"), "b0": POS, "J": POS, "L": POS, "R": POS, "km": POS, "ke": POS,
     "tau_L": NONNEG, "pole_pairs": Number(min=1, integer=True), "u_limit_V": Nullable(POS),
     "default_scenario": Nullable(_Str()),
-}, defaults={"tau_L": 0.0, "u_limit_V": 250.0, "default_scenario": None})
+    "default_tuner": Nullable(_Str()),
+}, defaults={"tau_L": 0.0, "u_limit_V": 250.0, "default_scenario": None, "default_tuner": None})
 
 DC_PARAMS = ("Ra", "La", "Bm", "J", "K", "TL")
 DC_MOTOR = Fields({
@@ -56,7 +57,9 @@ DC_MOTOR = Fields({
     "initial_state": Fields({"ia_A": REAL, "w_rad_s": REAL}, defaults={"ia_A": 0.0, "w_rad_s": 0.0}),
     "ranges": MapOf(DC_PARAMS, Interval(NONNEG)),
     "default_scenario": Nullable(_Str()),
-}, defaults={"u_limit_V": 250.0, "initial_state": None, "ranges": None, "default_scenario": None})
+    "default_tuner": Nullable(_Str()),
+}, defaults={"u_limit_V": 250.0, "initial_state": None, "ranges": None, "default_scenario": None,
+             "default_tuner": None})
 
 DRIFT_KEYS = ("b0", "J", "L", "R", "km", "ke", "Ra", "La", "Bm", "K")
 FACTOR = Number(gt=0, max=10)   # a parameter's multiplier: positive (the model divides by J, L, ...)
@@ -315,11 +318,12 @@ def _assign(raw: dict, dotted: str, value) -> None:
 def build_run(config: str | dict | None = None, *, motor: str | None = None, scenario: str | None = None,
               tuner: str | None = None, seed: int | None = None, sets: list[str] | tuple = (),
               base: Path | None = None, file: str = "<defaults>") -> dict:
-    """A validated run config from a run file or mapping (default: bldc / noc / catscg) plus overrides.
+    """A validated run config from a run file or mapping (default: bldc / noc / catscg; a motor may
+    name its own default scenario and tuner) plus overrides.
 
     sets: "section.field.path=VALUE" strings, VALUE parsed as YAML (e.g. tuner.horizon_s=1e-3).
     """
-    raw: dict = {"motor": "bldc", "scenario": None, "tuner": "catscg", "seed": 1}
+    raw: dict = {"motor": "bldc", "scenario": None, "tuner": None, "seed": 1}
     if isinstance(config, dict):
         raw = dict(config)
     elif config is not None:
@@ -342,6 +346,8 @@ def build_run(config: str | dict | None = None, *, motor: str | None = None, sce
         ref = raw[section]
         if section == "scenario" and ref is None:   # the motor's own test scenario, else NOC
             ref = sections["motor"].get("default_scenario") or "noc"
+        if section == "tuner" and ref is None:      # the motor's own tuner, else the default CATSCG
+            ref = sections["motor"].get("default_tuner") or "catscg"
         sections[section], sources[section] = _raw_section(section, ref, base, file=file)
     for item in sets:
         if "=" not in item:
