@@ -115,10 +115,19 @@ def run(args: argparse.Namespace) -> int:
         f"lost {out['frames']['lost']}",
         f"  cycle us p50 {out['cycle_us']['p50']:.0f}  p99 {out['cycle_us']['p99']:.0f}  "
         f"max {out['cycle_us']['max']:.0f}  host CPU {out['host']['cpu_pct']} %",
-        *([f"  drive CPU {out['drive']['cpu_pct']} %  lag ms {out['drive']['lag_ms']}  "
-           f"overruns {out['drive']['overruns']}"] if "drive" in out else []),
+        *([f"  drive CPU {out['drive']['cpu_pct']} %" + (
+            f"  lag ms {out['drive']['lag_ms']}  overruns {out['drive']['overruns']}"
+            if out["drive"]["lag_ms"] is not None else "")] if "drive" in out else []),
+        *([f"  faults {json.dumps(_injected(out['faults']))}  incomplete windows {out['incomplete_windows']}  "
+           f"unacked {out['unacked']}"] if "faults" in out else []),
     ])
     return 0
+
+
+def _injected(faults: dict) -> dict:
+    """The faults injected, by direction and kind (without the layer's frame counts)."""
+    return {d: {k: v for k, v in c.items() if k not in ("offered", "delivered", "held", "handshake")}
+            for d, c in faults.items()}
 
 
 def drive_figures(summary: dict) -> dict:
