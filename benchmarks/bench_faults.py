@@ -47,11 +47,12 @@ import logging
 import math
 import multiprocessing
 import os
-import platform
 import subprocess
 import sys
 import time
 from pathlib import Path
+
+from hil.sysinfo import machine
 
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
@@ -91,20 +92,6 @@ def git_state(since: float | None = None) -> dict:
     return out
 
 
-def machine() -> dict:
-    model = None
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True, timeout=30).stdout
-        model = next((line.split(":", 1)[1].strip() for line in out.splitlines()
-                      if line.lower().startswith("model name")), None)
-    except (OSError, subprocess.SubprocessError):
-        pass
-    try:
-        load = os.getloadavg()[0]
-    except OSError:
-        load = None
-    return {"model_name": model or platform.processor() or None, "cpus": os.cpu_count(),
-            "kernel": platform.release(), "python": platform.python_version(), "loadavg_1min_at_start": load}
 
 
 # ------------------------------------------------------------------------------- worker side

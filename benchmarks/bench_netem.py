@@ -43,14 +43,14 @@ import tempfile
 import time
 from pathlib import Path
 
+from hil.sysinfo import machine, netns_problem
+
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
 NETNS = ROOT / "scripts" / "netns-bus.sh"
 CONFIG = "configs/bench/lockstep-netns.yaml"
 HANG_S = 900.0     # a guard per run, never a speed check
 
-sys.path.insert(0, str(ROOT / "benchmarks"))
-from bench_realtime import machine, netns_problem  # noqa: E402
 
 
 def sh(*args: str, check: bool = False) -> subprocess.CompletedProcess:

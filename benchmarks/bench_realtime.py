@@ -28,12 +28,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
-import shutil
 import subprocess
 import sys
 import time
 from pathlib import Path
+
+from hil.sysinfo import machine, netns_problem
 
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
@@ -45,27 +45,8 @@ TARGETS = {"deadline_misses": 0, "frames_lost": 0, "late_effects_pct": 1.0, "dri
            "drive_lag_max_ms": 5.0, "drive_cpu_pct": 25.0}
 
 
-def machine() -> dict:
-    model = None
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True, timeout=30).stdout
-        model = next((line.split(":", 1)[1].strip() for line in out.splitlines()
-                      if line.lower().startswith("model name")), None)
-    except (OSError, subprocess.SubprocessError):
-        pass
-    return {"model_name": model or platform.processor() or None, "cpus": os.cpu_count(),
-            "kernel": platform.release(), "python": platform.python_version()}
 
 
-def netns_problem() -> str | None:
-    if os.geteuid() != 0:
-        return "network namespaces need root (ip netns add)"
-    if shutil.which("ip") is None:
-        return "iproute2's `ip` is not installed"
-    r = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True)
-    if r.returncode != 0:
-        return f"`ip netns` is unavailable: {r.stderr.strip()}"
-    return None
 
 
 def _pct(part, whole) -> float | None:

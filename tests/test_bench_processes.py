@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -34,31 +33,6 @@ LOCKSTEP = "configs/bench/lockstep-netns.yaml"
 REALTIME = "configs/bench/realtime-netns.yaml"
 DT = 5e-6
 HANG_S = 300.0      # a guard against a hung process, never a speed check
-
-
-def _netns_reason() -> str | None:
-    if os.geteuid() != 0:
-        return "network namespaces need root (ip netns add)"
-    if shutil.which("ip") is None:
-        return "iproute2's `ip` is not installed"
-    r = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True)
-    if r.returncode != 0:
-        return f"`ip netns` is unavailable: {r.stderr.strip()}"
-    return None
-
-
-@pytest.fixture(scope="module")
-def netns():
-    reason = _netns_reason()
-    if reason:
-        pytest.skip(reason)
-    name = f"hiltest{os.getpid()}"
-    r = subprocess.run([str(NETNS), "up", name], capture_output=True, text=True)
-    if r.returncode != 0:
-        pytest.skip(f"cannot create network namespace {name}: {r.stderr.strip()}")
-    yield name
-    subprocess.run([str(NETNS), "down", name], capture_output=True, text=True)
-    assert name not in subprocess.run(["ip", "netns", "list"], capture_output=True, text=True).stdout
 
 
 def _cmd(netns: str, *args: str) -> list[str]:

@@ -13,9 +13,7 @@ certain (P(no window frame lost) < 1e-20). No check on time: timeouts are hang g
 from __future__ import annotations
 
 import json
-import os
 import re
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -28,31 +26,6 @@ NETNS = ROOT / "scripts" / "netns-bus.sh"
 LOCKSTEP = "configs/bench/lockstep-netns.yaml"
 HANG_S = 600.0      # a guard against a hung process, never a speed check
 NO_BACKEND = 3      # netns-bus.sh's exit status when the kernel / machine has no such loss
-
-
-def _netns_reason() -> str | None:
-    if os.geteuid() != 0:
-        return "network namespaces need root (ip netns add)"
-    if shutil.which("ip") is None:
-        return "iproute2's `ip` is not installed"
-    r = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True)
-    if r.returncode != 0:
-        return f"`ip netns` is unavailable: {r.stderr.strip()}"
-    return None
-
-
-@pytest.fixture
-def netns():
-    reason = _netns_reason()
-    if reason:
-        pytest.skip(reason)
-    name = f"hilnetem{os.getpid()}"
-    r = subprocess.run([str(NETNS), "up", name], capture_output=True, text=True)
-    if r.returncode != 0:
-        pytest.skip(f"cannot create network namespace {name}: {r.stderr.strip()}")
-    yield name
-    subprocess.run([str(NETNS), "down", name], capture_output=True, text=True)
-    assert name not in subprocess.run(["ip", "netns", "list"], capture_output=True, text=True).stdout
 
 
 def _dropped(name: str) -> int:

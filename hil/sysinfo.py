@@ -1,0 +1,38 @@
+"""What a timing or a cross-process run needs to say about the machine it ran on."""
+
+from __future__ import annotations
+
+import os
+import platform
+import shutil
+import subprocess
+
+
+def machine() -> dict:
+    """The CPU model (lscpu's model name), CPU count, kernel, Python and the 1-minute load average:
+    every timing is given with its machine."""
+    model = None
+    try:
+        out = subprocess.run(["lscpu"], capture_output=True, text=True, timeout=30).stdout
+        model = next((line.split(":", 1)[1].strip() for line in out.splitlines()
+                      if line.lower().startswith("model name")), None)
+    except (OSError, subprocess.SubprocessError):
+        pass
+    try:
+        load = os.getloadavg()[0]
+    except OSError:
+        load = None
+    return {"model_name": model or platform.processor() or None, "cpus": os.cpu_count(),
+            "kernel": platform.release(), "python": platform.python_version(), "loadavg_1min_at_start": load}
+
+
+def netns_problem() -> str | None:
+    """Why this machine cannot make network namespaces (scripts/netns-bus.sh), or None."""
+    if os.geteuid() != 0:
+        return "network namespaces need root (ip netns add)"
+    if shutil.which("ip") is None:
+        return "iproute2's `ip` is not installed"
+    r = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True)
+    if r.returncode != 0:
+        return f"`ip netns` is unavailable: {r.stderr.strip()}"
+    return None
