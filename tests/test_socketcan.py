@@ -155,3 +155,49 @@ def test_candump_reads_the_drive_heartbeat(idle_drive):
 
 def test_vcan0_is_a_can_device():
     assert Path("/sys/class/net/vcan0/type").read_text().strip() == "280", "vcan0 is not ARPHRD_CAN"
+
+
+# the fault layer (hil/faults.py) on the host's side of vcan0: 3 % of the drive's frames dropped,
+# seeded. The drive gets the same faults section: it does not inject anything, it only announces
+# each lockstep wait (Lockstep_Await) so that the host can answer the windows it lost. 50 tuning
+# periods (the VM is slow); lockstep and seeded, so the same frames are lost every time
+FAULTS = ["faults.drive_to_host.drop_rate=0.03"]
+QUARTER = ["scenario.duration_s=0.25"]
+
+
+def test_fault_layer_over_vcan0_drops_the_drives_frames_and_the_run_completes():
+    drive = _drive(*QUARTER, *FAULTS)
+    try:
+        r = subprocess.run([str(BIN / "hil"), "bench", "--config", CONFIG, "--json",
+                            *_sets([*QUARTER, *FAULTS, "link.attach_timeout_s=300"])],
+                           cwd=ROOT, capture_output=True, text=True, timeout=TIMEOUT)
+        if r.returncode != 0:
+            drive.kill()
+            _d_out, d_err = drive.communicate()
+            pytest.fail(f"hil bench exited {r.returncode}: {r.stderr[-3000:]}\ndrive's log:\n{d_err[-4000:]}")
+        out = _json(r.stdout)
+        d_out, d_err = drive.communicate(timeout=TIMEOUT)
+    finally:
+        if drive.poll() is None:
+            drive.kill()
+            drive.communicate()
+    assert drive.returncode == 0, d_err[-4000:]
+    s = _json(d_out)
+    f = out["faults"]["drive_to_host"]
+    assert f["dropped"] > 0 and f["delivered"] == f["offered"] - f["dropped"]
+    assert out["done"] and out["sim_s"] == 0.25
+    assert out["incomplete_windows"] > 0
+    assert out["cycles"] + out["incomplete_windows"] == 50       # each window tuned on, or counted and kept
+    assert s["started"] and s["samples"] == 50_000 and s["fallback"] is False
+    assert s["acks"] == out["cycles"] and s["unpaired_gains"] == 0 and s["stale_gains"] == 0
+    # lockstep with seeded faults is the same run on any bus: python-can's virtual bus, in process
+    # (with the vcan0 config's long timeouts: the VM is slow, and timeouts do not change a lockstep run)
+    ref = subprocess.run([str(BIN / "hil"), "bench", "--config", "configs/bench/lockstep-virtual.yaml", "--spawn-drive",
+                          "--json", *_sets([*QUARTER, *FAULTS, "link.answer_timeout_s=60", "link.drive_timeout_s=60"])],
+                         cwd=ROOT, capture_output=True, text=True, timeout=TIMEOUT)
+    assert ref.returncode == 0, ref.stderr[-3000:]
+    ref = _json(ref.stdout)
+    # (not the fault counts: the host also counts, and draws for, the heartbeats of a drive that
+    # idled before it attached, a wall-clock number)
+    assert (out["ise"], out["incomplete_windows"], out["cycles"], out["frames"]["lost"]) == (
+        ref["ise"], ref["incomplete_windows"], ref["cycles"], ref["frames"]["lost"])
