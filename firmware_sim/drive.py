@@ -26,8 +26,9 @@ from collections import deque
 import can
 import numpy as np
 
-from firmware_sim.runner import PlantRunner, cycle_schedule, fault_latency_steps, tuning_steps
+from firmware_sim.runner import PlantRunner, cycle_schedule, tuning_steps
 from hil.faults import active as fault_layer_active
+from hil.faults import fault_latency_steps
 from hil.protocol import codec as P
 from hil.protocol.budget import answer_latency_steps
 
@@ -78,6 +79,7 @@ class Drive:
         self.done = False
         self.armed: tuple[int, int | None] | None = None   # (Gains_Seq, CRC) for the next gains frame
         self.numbered = False   # the host numbers its gains (has sent a Gains_Seq)
+        self.crc_in_use = False   # ... and checks them (has sent a Gains_Crc): every pair needs one
         self.next_seq = 0
         self.last_seq: int | None = None        # number of the last gains accepted
         self.last_answered: int | None = None   # lockstep: the last window answered
@@ -89,7 +91,7 @@ class Drive:
         self.last_host_wall = time.monotonic()
         self.counters = {"rx": 0, "tx": 0, "rejected": 0, "unknown": 0, "ignored": 0, "acks": 0,
                          "deadline_misses": 0, "windows": 0, "unpaired_gains": 0, "stale_gains": 0,
-                         "repeated_answers": 0, "lockstep_syncs": 0}
+                         "repeated_answers": 0, "lockstep_syncs": 0, "tx_errors": 0}
         self.fallback_step: int | None = None
         self.lag_s = 0.0     # real time: how far simulated time has fallen behind the wall clock (s)
         self.fallback_lag_s: float | None = None   # lag_s when the drive entered fallback
@@ -106,7 +108,18 @@ class Drive:
 
     # ------------------------------------------------------------------ sending
     def send(self, name: str, signals: dict | None = None) -> None:
-        self.bus.send(self.codec.encode(name, signals))
+        self.transmit(self.codec.encode(name, signals))
+
+    def transmit(self, m: can.Message) -> None:
+        """Put a frame on the bus. A frame the bus refuses (a full transmit queue, a dropped
+        datagram) is lost and counted, as on a real controller: the firmware loop goes on."""
+        try:
+            self.bus.send(m)
+        except can.CanError as e:
+            self.counters["tx_errors"] += 1
+            if self.counters["tx_errors"] <= 10 or self.counters["tx_errors"] % 1000 == 0:
+                log.warning("frame 0x%X not sent (%d so far): %s", m.arbitration_id, self.counters["tx_errors"], e)
+            return
         self.counters["tx"] += 1
 
     def send_heartbeat(self, encoder: bool = True) -> None:
@@ -138,8 +151,7 @@ class Drive:
         states, u = self.runner.window()
         seq = self.window_seq
         for m in P.window_frames(self.codec, seq, self.runner.k, states, u, self.exact):
-            self.bus.send(m)
-            self.counters["tx"] += 1
+            self.transmit(m)
         self.window_seq = (self.window_seq + 1) & 0xFFFF
         self.counters["windows"] += 1
         return seq
@@ -231,6 +243,11 @@ class Drive:
             seq = self.next_seq
         else:
             seq, crc = armed
+            if crc is None and self.crc_in_use:
+                self.counters["unpaired_gains"] += 1
+                log.warning("gains frame [%s] numbered %d without the CRC this host sends: dropped",
+                            bytes(f.raw.data).hex(), seq)
+                return
             if crc is not None and P.gains_crc(seq, bytes(f.raw.data)) != crc:
                 self.counters["unpaired_gains"] += 1
                 log.warning("gains frame [%s] fails Gains_Seq %d's CRC: dropped", bytes(f.raw.data).hex(), seq)
@@ -263,8 +280,13 @@ class Drive:
         s = f.signals
         mux = s["Host_Mux"]
         if mux == P.HOST_GAINS_SEQ:
+            mode = int(s["Gains_Crc_Mode"])
+            if mode in (1, 2):   # one bit of the mode flipped on the way: nothing in this frame is sure
+                self.reject(P.BAD_VALUE, f.raw, f"Gains_Seq with Gains_Crc_Mode {mode}: an altered frame")
+                return
             self.numbered = True
-            self.armed = (int(s["Gains_Seq"]), int(s["Gains_Crc"]) if s["Gains_Crc_Valid"] else None)
+            self.crc_in_use |= mode == 3
+            self.armed = (int(s["Gains_Seq"]), int(s["Gains_Crc"]) if mode == 3 else None)
         elif mux == P.HOST_OPEN_LOOP:
             v = s["Open_Loop_Voltage"]
             u_limit = self.runner.plant.u_limit   # inf for an unsaturated source
@@ -451,8 +473,7 @@ class Drive:
                 states = np.array(rows)
                 for m in P.window_frames(self.codec, self.window_seq, r.k, states, np.full(len(rows) - 1, v),
                                          self.exact):
-                    self.bus.send(m)
-                    self.counters["tx"] += 1
+                    self.transmit(m)
                 self.window_seq = (self.window_seq + 1) & 0xFFFF
                 self.counters["windows"] += 1
                 rows = []

@@ -10,7 +10,6 @@ import numpy as np
 
 from firmware_sim.plant import N_TRACE, advance_bldc, advance_dc, measure_bldc, measure_dc
 from firmware_sim.scenario import Plant
-from hil.optim.rng import hash_uniform
 
 FIRST_SECONDS = 5e-3  # the ISE of the first 5 ms is kept on its own (it is mostly start-up)
 
@@ -23,23 +22,10 @@ def tuning_steps(tuner_cfg: dict, n_steps: int) -> np.ndarray:
     return np.arange(first, n_steps, period, dtype=np.int64)
 
 
-def fault_latency_steps(faults: dict, n: int, dt: float) -> np.ndarray:
-    """Lockstep's model of the fault layer's delay and jitter: the samples each of n answers takes
-    beyond the modelled latency (delay_s plus a uniform share of jitter_s, each way, drawn from
-    the faults' seed per window: the same in every run)."""
-    extra = np.zeros(n)
-    for j, d in enumerate(("drive_to_host", "host_to_drive")):
-        c = faults[d]
-        if c["delay_s"] or c["jitter_s"]:
-            u = np.array([hash_uniform(np.uint64(faults["seed"]), np.uint64(2 * i + j)) for i in range(n)])
-            extra += c["delay_s"] + c["jitter_s"] * u
-    return np.round(extra / dt).astype(np.int64)
-
-
 def cycle_schedule(instants, latency_steps: int, at_instant: bool, extra_steps=None) -> list[tuple[int, int]]:
     """(capture, effect) sample of each tuning instant: the window is taken at capture and the
     gains chosen from it take effect at effect = capture + latency_steps (+ extra_steps[i], the
-    faults' delay in lockstep; captures then take the nominal latency before the instant).
+    faults' delay in lockstep: hil.faults.fault_latency_steps; captures keep the nominal latency).
 
     at_instant: capture latency_steps before the instant, so that the gains take effect at the
     instant itself, over the same period as in the zero-latency loop; never before the previous

@@ -18,7 +18,7 @@ from pathlib import Path
 import can
 import numpy as np
 
-from hil.faults import FaultBus
+from hil.faults import FaultBus, fault_latency_steps
 from hil.faults import active as faults_active
 from hil.link import DriveLink, DriveLost
 from hil.protocol import codec as P
@@ -117,8 +117,10 @@ class Host:
         self.clears = 0             # Clear_Errors sent after a watchdog fallback
         self.start_sent: float | None = None   # when the start command was last sent (monotonic s)
         self.start_retries = 0
+        self.modelled_extra = None   # lockstep with delays: the extra samples of each window's answer
         self.faults = bus if isinstance(bus, FaultBus) else None
         if self.faults is not None:
+            self.faults.armed = False   # until the run starts: attaching to an idle drive is wall-timed
             if bench["time_mode"] == "lockstep":   # faults timed on the simulated clock
                 self.faults.clock = lambda: self.result.last_sample * self.dt
             if recorder is not None:
@@ -137,10 +139,16 @@ class Host:
 
     def start(self) -> None:
         self.link.start_heartbeat(self.link_cfg["host_heartbeat_period_s"])
+        self._announce_numbering()
         self.link.send("Set_Axis_State", {"Axis_Requested_State": P.CLOSED_LOOP})
         self.start_sent = time.monotonic()
         if self.faults is not None:
             self.faults.start_clock()
+            if self.bench["time_mode"] == "lockstep":   # the delays the drive models, per window
+                n_steps = round(self.bench["run"]["scenario"]["duration_s"] / self.dt)
+                first = round(self.tcfg["first_tuning_s"] / self.dt)
+                n = len(range(first, n_steps, self.period_steps))   # tuning instants (the drive's windows)
+                self.modelled_extra = fault_latency_steps(self.bench["faults"], n, self.dt)
         self.t_start = time.perf_counter()
         self.cpu_start = time.process_time()
         self.steal_start = cpu_steal_s()
@@ -207,6 +215,7 @@ class Host:
                     and time.monotonic() - self.start_sent > 0.25:
                 log.warning("the drive is still idle: start command sent again (the first lost?)")
                 self.start_retries += 1
+                self._announce_numbering()
                 self.link.send("Set_Axis_State", {"Axis_Requested_State": P.CLOSED_LOOP})
                 self.start_sent = time.monotonic()
             if f.signals["Axis_Error"] & P.ERROR_WATCHDOG_TIMER_EXPIRED and self.link_cfg["clear_errors"] == "auto":
@@ -216,6 +225,13 @@ class Host:
                 if self.bench["time_mode"] != "lockstep":
                     self._clear()
         return False
+
+    def _announce_numbering(self) -> None:
+        """Tell the drive that this host numbers its gains and checks them with a CRC (a Gains_Seq
+        that pairs with no gains frame), so that from the first answer on, a gains frame whose
+        Gains_Seq the bus lost or altered is dropped rather than taken unnumbered."""
+        self.link.send("Bench_Host", {"Host_Mux": P.HOST_GAINS_SEQ, "Gains_Seq": 0xFFFF,
+                                      "Gains_Crc": P.gains_crc(0xFFFF, bytes(8)), "Gains_Crc_Mode": 3})
 
     def _clear(self) -> None:
         if self.clear_due:
@@ -246,6 +262,14 @@ class Host:
         res.last_sample = max(res.last_sample, w.end_sample)
         if w.seq in self.answered:   # (repeated on the bus: answered already)
             return
+        if self.tuner is not None and w.states.shape[0] != self.tuner.n_w + 1:
+            log.warning("window %d has %d samples, %d expected (its header altered?): keeping the gains",
+                        w.seq, w.states.shape[0], self.tuner.n_w + 1)
+            self.asm.incomplete_windows += 1
+            self._keep(w.seq)
+            return
+        if self.modelled_extra is not None and w.seq < len(self.modelled_extra) and self.modelled_extra[w.seq]:
+            self.faults.modelled_delay(w.end_sample * self.dt, self.modelled_extra[w.seq] * self.dt)
         self._clear()
         keep = self.tuner is None or w.clip_flags != 0
         if w.clip_flags:
@@ -264,7 +288,7 @@ class Host:
                 name, signals = "Set_Vel_Gains", {"Vel_Gain": c.gains[0], "Vel_Integrator_Gain": c.gains[1]}
             crc = P.gains_crc(seq, P.layout(name).packer.encode(signals))   # pairs it with its number
             self.link.send("Bench_Host", {"Host_Mux": P.HOST_GAINS_SEQ, "Gains_Seq": seq, "Gains_Crc": crc,
-                                          "Gains_Crc_Valid": 1})
+                                          "Gains_Crc_Mode": 3})
             self.link.send(name, signals)
             res.sent[seq] = (w.end_sample, *c.gains)
         self.answered.append(w.seq)

@@ -20,7 +20,7 @@ Every decision is a draw from a stream of its own per (direction, id, multiplexe
 seeded from the run's seed, so a lockstep run repeats bit for bit whatever the threads do. Times
 are the run's (`clock`: seconds since start_clock(), or, in lockstep, the simulated time the
 host gives). In lockstep two rules keep the emulation's handshake alive: delays are modelled by
-the drive on its simulated clock (firmware_sim.runner.fault_latency_steps), not held here, and
+the drive on its simulated clock (fault_latency_steps), not held here, and
 a Cycle_Done that a fault eats is replaced by an emulator-only Lockstep_Sync (the drive goes on
 without an answer, as a real drive would, and its watchdog is not fed); the host's heartbeat,
 sent on the wall clock, is left alone there.
@@ -36,7 +36,9 @@ import threading
 import time
 
 import can
+import numpy as np
 
+from hil.optim.rng import hash_uniform
 from hil.protocol import codec as P
 from hil.protocol.budget import frame_time_s
 
@@ -44,6 +46,19 @@ DIRECTIONS = ("drive_to_host", "host_to_drive")
 KINDS = ("dropped", "silenced", "starved", "corrupted_crc", "corrupted_delivered", "duplicated", "reordered",
          "delayed", "babble_frames", "lockstep_syncs")
 LOST = ("dropped", "silenced", "starved", "corrupted_crc")
+
+
+def fault_latency_steps(faults: dict, n: int, dt: float) -> np.ndarray:
+    """Lockstep's model of the fault layer's delay and jitter: the samples each of n answers takes
+    beyond the modelled latency (delay_s plus a uniform share of jitter_s, each way, drawn from
+    the faults' seed per window: the same in every run)."""
+    extra = np.zeros(n)
+    for j, d in enumerate(("drive_to_host", "host_to_drive")):
+        c = faults[d]
+        if c["delay_s"] or c["jitter_s"]:
+            u = np.array([hash_uniform(np.uint64(faults["seed"]), np.uint64(2 * i + j)) for i in range(n)])
+            extra += c["delay_s"] + c["jitter_s"] * u
+    return np.round(extra / dt).astype(np.int64)
 
 
 def active(faults: dict | None) -> bool:
@@ -82,6 +97,7 @@ class FaultBus(can.BusABC):
         self.on_fault = None
         self._t0 = time.monotonic()
         self.clock = self._wall_clock
+        self.armed = True       # faults apply (a host disarms the layer until its run starts)
         self._streams: dict = {}
         self._held: dict = {}                      # (direction, thread) -> [[frame, frames to wait], ...]
         self._ready: collections.deque = collections.deque()   # received frames to hand out
@@ -98,8 +114,20 @@ class FaultBus(can.BusABC):
         return time.monotonic() - self._t0
 
     def start_clock(self) -> None:
-        """The run starts now (times of silences and floods count from here)."""
+        """The run starts now: faults apply from here on (a host disarms them while it attaches to
+        an idle drive on the wall clock), and their times count from here (in real time; in
+        lockstep `clock` is the simulated time)."""
         self._t0 = time.monotonic()
+        self.armed = True
+
+    def modelled_delay(self, t: float, delay_s: float) -> None:
+        """Lockstep: record a delay the drive models on its clock (fault_latency_steps) as a fault."""
+        self.counts["host_to_drive"]["delayed"] += 1
+        e = {"t": round(t, 9), "direction": "host_to_drive", "kind": "delayed", "id": None, "data": "",
+             "delay_s": round(delay_s, 9), "modelled": True}
+        self.events.append(e)
+        if self.on_fault is not None:
+            self.on_fault(e)
 
     # ---------------------------------------------------------------- decisions
     @staticmethod
@@ -125,7 +153,7 @@ class FaultBus(can.BusABC):
         """Frames no fault applies to: the emulation's own lockstep handshake (not bus traffic), in
         lockstep the host's heartbeat (wall-timed: it means nothing in simulated time), and the
         frames outside `messages`."""
-        if lay is not None and lay.name in ("Lockstep_Sync", "Lockstep_Await"):
+        if not self.armed or (lay is not None and lay.name in ("Lockstep_Sync", "Lockstep_Await")):
             return True
         if self.lockstep and lay is not None and lay.name == "Bench_Host" and len(m.data) and \
                 m.data[0] == P.HOST_HEARTBEAT:
@@ -227,7 +255,9 @@ class FaultBus(can.BusABC):
         sender's thread, whatever becomes of those)."""
         lay = self._layout(m)
         if self._exempt(direction, m, lay):
-            if lay is not None and lay.name.startswith("Lockstep_"):
+            if not self.armed:
+                self.counts[direction]["before_start"] += 1
+            elif lay is not None and lay.name.startswith("Lockstep_"):
                 self.counts[direction]["handshake"] += 1   # (heartbeats pass uncounted: wall-timed)
             return [(m, 0.0)]
         self.counts[direction]["offered"] += 1
@@ -339,7 +369,8 @@ class FaultBus(can.BusABC):
         for d in DIRECTIONS:
             held = len(self._delayed[d]) + sum(len(h[0]) for (dd, _t), hs in self._held.items() if dd == d
                                                for h in hs)
-            out[d] = dict(sorted(self.counts[d].items()), held=held)
+            # (frames that passed before the start are left out: how many there are is wall-timed)
+            out[d] = dict(sorted((k, v) for k, v in self.counts[d].items() if k != "before_start"), held=held)
         return out
 
     def shutdown(self) -> None:

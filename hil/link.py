@@ -28,7 +28,7 @@ class DriveLink:
         self.codec = P.Codec(node_id)
         self.bitrate = bitrate
         self.data_bitrate = data_bitrate
-        self.counters = {"tx": 0, "rx": 0, "rejected": 0, "ignored": 0}
+        self.counters = {"tx": 0, "rx": 0, "rejected": 0, "ignored": 0, "tx_errors": 0}
         self.busy_s = 0.0          # worst-case bus time of every frame seen (s)
         self.last_rx_wall = time.monotonic()
         self._hb_task = None
@@ -40,7 +40,12 @@ class DriveLink:
 
     def send(self, name: str, signals: dict | None = None) -> can.Message:
         m = self.codec.encode(name, signals)
-        self.bus.send(m)
+        try:
+            self.bus.send(m)
+        except can.CanError as e:   # refused by the bus (a full queue, a dropped datagram): lost, counted
+            self.counters["tx_errors"] += 1
+            log.warning("frame 0x%X not sent: %s", m.arbitration_id, e)
+            return m
         self.counters["tx"] += 1
         self._account(m)
         if self.on_frame:

@@ -75,6 +75,8 @@ def expected(m: can.Message):
         mux = data[0]
         if mux > 3:
             return (P.BAD_VALUE, rid)                 # no such multiplexed message
+        if mux == 1 and data[5] & 3 in (1, 2):
+            return (P.BAD_VALUE, rid)                 # Gains_Crc_Mode 1 or 2: an altered Gains_Seq
         if mux == 2:
             v = struct.unpack_from("<f", data, 1)[0]
             if not math.isfinite(v):

@@ -305,7 +305,8 @@ def test_no_fault_crashes_the_drive_or_applies_a_bad_or_stale_gain(d2h, h2d, jit
         # the host read what the layer delivered of the drive's frames (less what waits unread)
         link, bus = host.link.counters, host.link.bus
         unread = len(bus._ready)
-        passed = fb["drive_to_host"].get("delivered", 0) + fb["drive_to_host"].get("handshake", 0)
+        passed = sum(fb["drive_to_host"].get(k, 0) for k in ("delivered", "handshake")) + \
+            host.link.bus.counts["drive_to_host"]["before_start"]
         assert link["rx"] + link["ignored"] + link["rejected"] == passed - unread
 
 
