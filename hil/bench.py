@@ -164,6 +164,11 @@ class Host:
                 now = time.monotonic()
                 if f is None:
                     if now - self.link.last_rx_wall > drive_timeout:
+                        if self._scenario_over():
+                            log.warning("the drive fell silent after the last window of its scenario: its "
+                                        "end-of-run heartbeats were lost; the run is over")
+                            res.done = True
+                            break
                         raise DriveLost(f"drive at node {self.bench['node_id']} silent for more than "
                                         f"{drive_timeout} s (stopped or crashed?)")
                     continue
@@ -208,7 +213,7 @@ class Host:
             res.ise_exact = float(f.signals["X_ISE"])
             res.last_sample = int(f.signals["X_Metrics_Sample"])
         elif f.name == "Heartbeat":
-            if f.signals["Trajectory_Done_Flag"] and f.signals["Axis_State"] == P.IDLE and res.windows:
+            if f.signals["Trajectory_Done_Flag"] and f.signals["Axis_State"] == P.IDLE and self._windows_seen():
                 res.done = True
                 return True
             if f.signals["Axis_State"] == P.IDLE and not res.windows and self.start_sent is not None \
@@ -225,6 +230,15 @@ class Host:
                 if self.bench["time_mode"] != "lockstep":
                     self._clear()
         return False
+
+    def _scenario_over(self) -> bool:
+        """Whether the drive has passed its scenario's last tuning instant (the bench config's)."""
+        n_steps = round(self.bench["run"]["scenario"]["duration_s"] / self.dt)
+        return self._windows_seen() > 0 and self.result.last_sample + self.period_steps >= n_steps
+
+    def _windows_seen(self) -> int:
+        """Windows that arrived, complete or not (a drive that sent some has run)."""
+        return self.result.windows + self.asm.incomplete_windows
 
     def _announce_numbering(self) -> None:
         """Tell the drive that this host numbers its gains and checks them with a CRC (a Gains_Seq

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import can
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from hil.bench import Host, open_bus, spawn_drive
@@ -279,7 +279,9 @@ def test_a_flood_that_starves_the_host_trips_the_watchdog_and_it_recovers():
 RATES = st.sampled_from([0.0, 0.0, 0.01, 0.05, 0.2])
 
 
-@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=10, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
+@example(d2h=(0.2, 0.0, 0.0, 0.0, "crc"), h2d=(0.0, 0.0, 0.0, 0.0, "crc"), jitter=0.0, seed=484)  # end heartbeats lost
+@example(d2h=(0.01, 0.2, 0.05, 0.2, "deliver"), h2d=(0.0, 0.0, 0.05, 0.2, "deliver"), jitter=1e-3, seed=286)
 @given(d2h=st.tuples(RATES, RATES, RATES, RATES, st.sampled_from(["crc", "deliver"])),
        h2d=st.tuples(RATES, RATES, RATES, RATES, st.sampled_from(["crc", "deliver"])),
        jitter=st.sampled_from([0.0, 1e-3, 4e-3]), seed=st.integers(0, 1000))
