@@ -231,7 +231,10 @@ class Drive:
             if not (klo <= kp <= khi and ilo <= ki <= ihi):
                 result = P.OUT_OF_BOUNDS
         if result:
-            seq = armed[0] if armed is not None else self.next_seq
+            if armed is not None:
+                seq = armed[0]
+            else:   # (a host that numbers nothing: every gains frame takes the next number, refused or not)
+                seq, self.next_seq = self.next_seq, (self.next_seq + 1) & 0xFFFF
             self.reject(result, f.raw, f"gains kp={kp!r} ki={ki!r} not finite or outside {self.limits}")
             self._ack(seq, P.ACK_NOT_FINITE if result == P.NOT_FINITE else P.ACK_OUT_OF_BOUNDS)
             return

@@ -161,7 +161,8 @@ def test_vcan0_is_a_can_device():
 # seeded. The drive gets the same faults section: it does not inject anything, it only announces
 # each lockstep wait (Lockstep_Await) so that the host can answer the windows it lost. 50 tuning
 # periods (the VM is slow); lockstep and seeded, so the same frames are lost every time
-FAULTS = ["faults.drive_to_host.drop_rate=0.03"]
+# (node 5: the module's idle drive at node 0 is still on vcan0 while this runs)
+FAULTS = ["faults.drive_to_host.drop_rate=0.03", "node_id=5"]
 QUARTER = ["scenario.duration_s=0.25"]
 
 
