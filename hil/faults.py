@@ -189,9 +189,9 @@ class FaultBus(can.BusABC):
             return 0.0
         return b["rate_hz"] * frame_time_s(8, self.bitrate)
 
-    def _fate(self, direction: str, m: can.Message) -> list[tuple[can.Message, float]]:
-        """What becomes of frame m: the frames to deliver, each with its delay (s); [] when lost."""
-        lay = self._layout(m)
+    def _fate(self, direction: str, m: can.Message, lay) -> list[tuple[can.Message, float]]:
+        """What becomes of frame m (of DBC layout lay): the frames to deliver, each with its delay
+        (s); [] when lost."""
         c = self.cfg[direction]
         s = self._stream(direction, m, lay)
         u = [s[0].random() for _ in range(8)]     # a fixed number of draws: settings never reshuffle a stream
@@ -261,7 +261,7 @@ class FaultBus(can.BusABC):
                 self.counts[direction]["handshake"] += 1   # (heartbeats pass uncounted: wall-timed)
             return [(m, 0.0)]
         self.counts[direction]["offered"] += 1
-        fate = self._fate(direction, m)
+        fate = self._fate(direction, m, lay)
         key = (direction, threading.get_ident())
         held = self._held.get(key, [])
         for h in held:

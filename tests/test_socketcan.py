@@ -72,25 +72,31 @@ def _stop(p: subprocess.Popen) -> str:
     return out
 
 
-def test_bench_end_to_end_over_vcan0():
-    # both processes start at once (each takes ~20 s to import in the VM); the host waits for the drive
-    drive = _drive(*SHORT)
+def _bench_with_drive(sets: list[str]) -> tuple[dict, dict]:
+    """A firmware-sim process and `hil bench` against it over vcan0, both with `sets`: the bench's
+    JSON and the drive's. Both start at once (each takes ~20 s to import in the VM); the host waits
+    for the drive."""
+    drive = _drive(*sets)
     try:
         r = subprocess.run([str(BIN / "hil"), "bench", "--config", CONFIG, "--json",
-                            *_sets([*SHORT, "link.attach_timeout_s=300"])],
+                            *_sets([*sets, "link.attach_timeout_s=300"])],
                            cwd=ROOT, capture_output=True, text=True, timeout=TIMEOUT)
         if r.returncode != 0:
             drive.kill()
             _d_out, d_err = drive.communicate()
-            pytest.fail(f"hil bench exited {r.returncode}: {r.stderr}\ndrive's log:\n{d_err[-4000:]}")
+            pytest.fail(f"hil bench exited {r.returncode}: {r.stderr[-3000:]}\ndrive's log:\n{d_err[-4000:]}")
         out = _json(r.stdout)
         d_out, d_err = drive.communicate(timeout=TIMEOUT)
     finally:
         if drive.poll() is None:
             drive.kill()
             drive.communicate()
-    assert drive.returncode == 0, d_err
-    s = _json(d_out)
+    assert drive.returncode == 0, d_err[-4000:]
+    return out, _json(d_out)
+
+
+def test_bench_end_to_end_over_vcan0():
+    out, s = _bench_with_drive(SHORT)
     assert out["done"] and out["time_mode"] == "lockstep" and out["quantization"] == "wire"
     assert out["sim_s"] == 0.5 and out["cycles"] == out["windows"] == 100
     assert out["frames"]["lost"] == 0 and out["frames"]["rejected"] == 0 and out["deadline_misses"] == 0
@@ -167,23 +173,7 @@ QUARTER = ["scenario.duration_s=0.25"]
 
 
 def test_fault_layer_over_vcan0_drops_the_drives_frames_and_the_run_completes():
-    drive = _drive(*QUARTER, *FAULTS)
-    try:
-        r = subprocess.run([str(BIN / "hil"), "bench", "--config", CONFIG, "--json",
-                            *_sets([*QUARTER, *FAULTS, "link.attach_timeout_s=300"])],
-                           cwd=ROOT, capture_output=True, text=True, timeout=TIMEOUT)
-        if r.returncode != 0:
-            drive.kill()
-            _d_out, d_err = drive.communicate()
-            pytest.fail(f"hil bench exited {r.returncode}: {r.stderr[-3000:]}\ndrive's log:\n{d_err[-4000:]}")
-        out = _json(r.stdout)
-        d_out, d_err = drive.communicate(timeout=TIMEOUT)
-    finally:
-        if drive.poll() is None:
-            drive.kill()
-            drive.communicate()
-    assert drive.returncode == 0, d_err[-4000:]
-    s = _json(d_out)
+    out, s = _bench_with_drive([*QUARTER, *FAULTS])
     f = out["faults"]["drive_to_host"]
     assert f["dropped"] > 0 and f["delivered"] == f["offered"] - f["dropped"]
     assert out["done"] and out["sim_s"] == 0.25
