@@ -3,7 +3,8 @@
     hil audit LOG.mcap --json
 
 Prints ok, frames, gaps, unacked, deadline_misses, truncated and the problems found, each with
-its place in the record. Exit 0 when ok, 1 when a check failed or the file is truncated.
+its place in the record; a finding repeated (the same kind for the same message) is printed once
+with its count, problem_count counts them all. Exit 0 when ok, 1 when a check failed or the file is truncated.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ def run(args: argparse.Namespace) -> int:
     out = audit(read_log(args.log))
     status = "ok" if out["ok"] else ("truncated" if out["truncated"] and not out["problem_count"] else "FAILED")
     lines = [f"{args.log}: {status}: {out['frames']} frames, {out['gaps']} gaps, {out['unacked']} unacked, "
-             f"{out['deadline_misses']} deadline misses", *(f"  - {p}" for p in out["problems"])]
+             f"{out['deadline_misses']} deadline misses, {out['problem_count']} problems",
+             *(f"  - {p}" for p in out["problems"])]   # (a finding repeated: once, with its count)
     emit(out, args.json, lines)
     return 0 if out["ok"] else 1

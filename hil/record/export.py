@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from operator import itemgetter
 from pathlib import Path
 
 import can
@@ -14,15 +15,17 @@ WRITERS = {"candump": can.CanutilsLogWriter, "asc": can.ASCWriter, "blf": can.BL
 
 def frames_of(log: Log) -> list[can.Message]:
     """The recorded frames as python-can messages (rx direction marked is_rx), in timestamp
-    order (the record holds them in the order they were written: a host may write what it sent
-    before frames the drive sent earlier)."""
+    order: the record holds them in the order they were written, and a host writes what it sent
+    from its own thread, possibly ahead of frames the drive sent earlier. A stable sort of the
+    records on their bus timestamp (equal stamps keep the record's order), before any message
+    is made; a record without direction reads as received."""
     out = []
-    for rec in log.topic("/can/frames"):
+    for rec in sorted(log.topic("/can/frames"), key=itemgetter("timestamp")):
         m = _msg(rec)
-        m.is_rx = rec["direction"] == "rx"
+        m.is_rx = rec.get("direction") != "tx"
         m.channel = rec.get("channel") or "can0"
         out.append(m)
-    return sorted(out, key=lambda m: m.timestamp)   # (stable: equal stamps keep the record's order)
+    return out
 
 
 def export(log: Log, fmt: str, out: str | Path) -> int:
