@@ -1,9 +1,12 @@
 """`firmware-sim`: the drive emulator as its own process, on the bus of its bench config.
 
-    firmware-sim --config configs/bench/lockstep-netns.yaml [--node-id N] [--log FILE]
+    firmware-sim --config configs/bench/lockstep-netns.yaml [--nodes N,M] [--log FILE]
 
-Waits for the host's start command (Set_Axis_State closed loop), runs the scenario, prints its
-summary as one JSON object and exits 0; exits 1 when no host starts it, 2 on a bad config.
+Emulates every axis of the config (`--nodes` picks some; `--node-id N` is one axis, or the node
+id of a single-axis config) in one process on one bus. Waits for the host's start commands
+(Set_Axis_State closed loop), runs the scenarios together, prints the summary as one JSON
+object (one axis: its Drive summary; several: {"axes": [...], "cpu_pct", "realtime", ...}) and
+exits 0; exits 1 when no host starts it, 2 on a bad config.
 """
 
 from __future__ import annotations
@@ -21,21 +24,24 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="firmware-sim", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--config", required=True, metavar="FILE", help="bench config (run, bus, time mode, link)")
-    ap.add_argument("--node-id", type=int, help="CAN node id (default: the config's node_id, else 0)")
+    ap.add_argument("--node-id", type=int, help="one axis: its CAN node id (a single-axis config: overrides node_id)")
+    ap.add_argument("--nodes", metavar="N,M", help="the axes to emulate, by node id (default: every axis)")
+    ap.add_argument("--seed", type=int, help="seed of the run (axis i of a multi-axis config: seed + i)")
     ap.add_argument("--set", dest="sets", action="append", default=[], metavar="PATH=VALUE",
                     help="override a field, e.g. --set link.watchdog_timeout_s=0.2")
     ap.add_argument("--start-timeout", type=float, default=30.0, metavar="S", help="wait this long for the host")
     ap.add_argument("--log", metavar="FILE", help="log file (default: stderr)")
     args = ap.parse_args(argv)
     logging.basicConfig(filename=args.log, level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    from hil.config import ConfigError, load_bench
+    from hil.config import ConfigError, axis_view, load_bench, parse_nodes
 
     try:
-        sets = args.sets + ([f"node_id={args.node_id}"] if args.node_id is not None else [])
-        bench = load_bench(args.config, sets)
+        nodes = [args.node_id] if args.node_id is not None else parse_nodes(args.nodes)
+        bench = load_bench(args.config, args.sets, seed=args.seed, nodes=nodes)
     except ConfigError as e:
         print(f"firmware-sim: config error: {e}", file=sys.stderr)
         return 2
+    from firmware_sim.axes import SharedBus, run_axes
     from firmware_sim.drive import Drive
     from hil import rtsched
 
@@ -47,12 +53,17 @@ def main(argv: list[str] | None = None) -> int:
         print(f"firmware-sim: cannot open bus {bench['bus']}: {e}", file=sys.stderr)
         return 2
     try:
-        drive = Drive(bench, bus)
-        summary = drive.run(args.start_timeout)
+        nodes = [a["node_id"] for a in bench["axes"]]
+        if len(nodes) == 1:
+            drives = [Drive(bench, bus)]
+        else:
+            shared = SharedBus(bus, nodes)
+            drives = [Drive(axis_view(bench, n), shared.port(n)) for n in nodes]
+        out = run_axes(drives, args.start_timeout)
     finally:
         bus.shutdown()
-    print(json.dumps(summary))
-    return 0 if summary["started"] else 1
+    print(json.dumps(out["axes"][0] if len(out["axes"]) == 1 else out))
+    return 0 if out["started"] else 1
 
 
 if __name__ == "__main__":

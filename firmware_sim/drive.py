@@ -49,6 +49,10 @@ class Drive:
         self.codec = P.Codec(bench["node_id"] if node_id is None else node_id)
         self.lockstep = bench["time_mode"] == "lockstep"
         self.exact = self.link["quantization"] == "exact"
+        # a CAN FD link: the window in two Capture_FD frames carrying the last acknowledgement
+        # (wire quantisation; exact windows are Exact_Sample frames), the answer in one Answer_FD
+        self.fd_window = self.link["frames"] == "fd" and not self.exact
+        self.ack_outbox: deque[tuple[int, int, int]] = deque()   # (seq, result, effect sample) for the next window
         dt = self.tuner["dt_s"]
         self.dt = dt
         self.n_w = round(self.tuner["window_s"] / dt)
@@ -103,8 +107,9 @@ class Drive:
 
     # ------------------------------------------------------------------ timing model
     def _latency_steps(self) -> int:
-        """Samples from the tuning instant to the modelled arrival of the host's answer."""
-        return answer_latency_steps(self.link, self.n_w + 1, self.dt)
+        """Samples from the tuning instant to the modelled arrival of the host's answer (with the
+        other axes' frames that win the bus ahead of this one's: the bench's contention_s)."""
+        return answer_latency_steps(self.link, self.n_w + 1, self.dt, self.bench.get("contention_s", 0.0))
 
     # ------------------------------------------------------------------ sending
     def send(self, name: str, signals: dict | None = None) -> None:
@@ -150,7 +155,12 @@ class Drive:
     def send_window(self) -> int:
         states, u = self.runner.window()
         seq = self.window_seq
-        for m in P.window_frames(self.codec, seq, self.runner.k, states, u, self.exact):
+        ack = None
+        if self.fd_window:
+            while len(self.ack_outbox) > 1:   # (more than one since the last window: the older ones on their own)
+                self._send_ack(*self.ack_outbox.popleft())
+            ack = self.ack_outbox.popleft() if self.ack_outbox else None
+        for m in P.window_frames(self.codec, seq, self.runner.k, states, u, self.exact, self.fd_window, ack):
             self.transmit(m)
         self.window_seq = (self.window_seq + 1) & 0xFFFF
         self.counters["windows"] += 1
@@ -225,18 +235,13 @@ class Drive:
         newer than the last applied (a repeat, or an older answer behind a newer one) is dropped
         unacknowledged: gains apply at most once and never after newer ones."""
         armed, self.armed = self.armed, None
-        result = P.NOT_FINITE if not P.finite(kp, ki) else 0
-        if not result:
-            (klo, khi), (ilo, ihi) = self.limits["kp"], self.limits["ki"]
-            if not (klo <= kp <= khi and ilo <= ki <= ihi):
-                result = P.OUT_OF_BOUNDS
+        result = self._gains_result(kp, ki)
         if result:
             if armed is not None:
                 seq = armed[0]
             else:   # (a host that numbers nothing: every gains frame takes the next number, refused or not)
                 seq, self.next_seq = self.next_seq, (self.next_seq + 1) & 0xFFFF
-            self.reject(result, f.raw, f"gains kp={kp!r} ki={ki!r} not finite or outside {self.limits}")
-            self._ack(seq, P.ACK_NOT_FINITE if result == P.NOT_FINITE else P.ACK_OUT_OF_BOUNDS)
+            self._refuse_gains(f, seq, kp, ki, result)
             return
         if armed is None and self.numbered:
             self.counters["unpaired_gains"] += 1
@@ -255,13 +260,46 @@ class Drive:
                 self.counters["unpaired_gains"] += 1
                 log.warning("gains frame [%s] fails Gains_Seq %d's CRC: dropped", bytes(f.raw.data).hex(), seq)
                 return
-            if self.last_seq is not None and not 0 < (seq - self.last_seq) & 0xFFFF < 0x8000:
-                self.counters["stale_gains"] += 1
-                log.warning("gains %d not newer than %d (a repeat or a reordered answer): dropped", seq, self.last_seq)
+            if self._stale(seq):
                 return
         self.last_seq = seq
         self.next_seq = (seq + 1) & 0xFFFF
         self._set_gains(seq, kp, ki)
+
+    def _gains_result(self, kp: float, ki: float) -> int:
+        """0 for finite gains within the drive's limits, else the Error_Code."""
+        if not P.finite(kp, ki):
+            return P.NOT_FINITE
+        (klo, khi), (ilo, ihi) = self.limits["kp"], self.limits["ki"]
+        return 0 if klo <= kp <= khi and ilo <= ki <= ihi else P.OUT_OF_BOUNDS
+
+    def _refuse_gains(self, f: P.Frame, seq: int, kp: float, ki: float, result: int) -> None:
+        self.reject(result, f.raw, f"gains kp={kp!r} ki={ki!r} not finite or outside {self.limits}")
+        self._ack(seq, P.ACK_NOT_FINITE if result == P.NOT_FINITE else P.ACK_OUT_OF_BOUNDS)
+
+    def _stale(self, seq: int) -> bool:
+        """Whether gains number seq is not newer than the last applied (counted, dropped)."""
+        if self.last_seq is not None and not 0 < (seq - self.last_seq) & 0xFFFF < 0x8000:
+            self.counters["stale_gains"] += 1
+            log.warning("gains %d not newer than %d (a repeat or a reordered answer): dropped", seq, self.last_seq)
+            return True
+        return False
+
+    def _on_answer_fd(self, f: P.Frame) -> None:
+        """The whole answer to a window in one CAN FD frame: gains (numbered, checked) unless
+        Ans_Keep_Gains, then what Cycle_Done does."""
+        s = f.signals
+        if not s["Ans_Keep_Gains"]:
+            seq, kp, ki = int(s["Ans_Gains_Seq"]), s["Ans_Kp"], s["Ans_Ki"]
+            result = self._gains_result(kp, ki)
+            if result:
+                self._refuse_gains(f, seq, kp, ki, result)
+            elif not self._stale(seq):
+                self.numbered = True
+                self.last_seq = seq
+                self.next_seq = (seq + 1) & 0xFFFF
+                self._set_gains(seq, kp, ki)
+        self._window_answered(f, int(s["Ans_Window_Seq"]))
 
     def _set_gains(self, seq: int, kp: float, ki: float) -> None:
         """Valid, numbered gains: refused in fallback; in lockstep pending for the effect sample;
@@ -361,6 +399,7 @@ class Drive:
             self.reject(P.BAD_VALUE, f.raw, "Get_Encoder_Estimates is sent by the drive")
 
     _on_heartbeat = _on_unhandled
+    _on_capture_fd = _on_unhandled
     _on_lockstep_await = _on_unhandled
     _on_bench_drive = _on_unhandled
     _on_exact_sample = _on_unhandled
@@ -385,9 +424,22 @@ class Drive:
         self._ack(seq, 0)
 
     def _ack(self, seq: int, result: int) -> None:
+        """Gains_Ack for gains seq (result 0: applied at this sample); on a CAN FD link it rides in
+        the next window's first frame."""
         self.counters["acks"] += 1
+        if self.fd_window:
+            self.ack_outbox.append((seq, result, self.runner.k))
+        else:
+            self._send_ack(seq, result, self.runner.k)
+
+    def _send_ack(self, seq: int, result: int, sample: int) -> None:
         self.send("Bench_Drive", {"Drive_Mux": P.MUX_ACK, "Ack_Seq": seq, "Ack_Result": result,
-                                  "Effect_Sample": self.runner.k & 0xFFFFFFFF})
+                                  "Effect_Sample": sample & 0xFFFFFFFF})
+
+    def flush_acks(self) -> None:
+        """Acknowledgements no window will carry (the run is over) as Gains_Ack frames."""
+        while self.ack_outbox:
+            self._send_ack(*self.ack_outbox.popleft())
 
     def enter_fallback(self, why: str) -> None:
         if not self.fallback:
@@ -411,52 +463,13 @@ class Drive:
             self.enter_fallback(f"no host frame for more than {timeout} s")
 
     # ------------------------------------------------------------------ the run
-    def wait_for_start(self, timeout_s: float) -> bool:
-        """Heartbeat while idle until the host asks for closed loop (or open loop); False on timeout."""
-        t_end = time.monotonic() + timeout_s
-        hb = self.link["heartbeat_period_s"]
-        next_hb = time.monotonic()
-        while self.state == P.IDLE:
-            now = time.monotonic()
-            if now > t_end:
-                return False
-            if now >= next_hb:
-                self.send_heartbeat(encoder=False)   # idle: nothing moves, the heartbeat says so
-                next_hb = max(next_hb + hb, now)
-            # (a frame, our own echo on udp_multicast included, ends the wait early: the heartbeat
-            # keeps its period all the same)
-            self.poll(max(0.0, min(next_hb, t_end) - time.monotonic()))
-        self.last_host_step = 0
-        self.last_host_wall = time.monotonic()
-        return True
-
     def run(self, start_timeout_s: float = 30.0) -> dict:
-        """Wait for the start command, run the scenario, report the end; returns the drive summary."""
-        t0 = time.perf_counter()
-        if not self.wait_for_start(start_timeout_s):
-            log.error("no start command within %.1f s", start_timeout_s)
-            return self.summary(time.perf_counter() - t0, started=False)
-        cpu0, wall0 = time.thread_time(), time.perf_counter()
-        log.info("start: %s mode, %d samples, %d tuning instants, answer latency %d samples, gains take effect %s",
-                 "lockstep" if self.lockstep else "real-time", self.runner.n_steps, len(self.instants),
-                 self.latency_steps, self.link["gains_take_effect"])
-        if self.state == P.OPEN_LOOP:
-            self._run_open_loop_capture()
-        elif self.lockstep:
-            self._run_lockstep()
-        else:
-            self._run_realtime()
-        self.cpu_s = time.thread_time() - cpu0
-        self.run_wall_s = time.perf_counter() - wall0
-        self.state = P.IDLE
-        self.done = True
-        self.send_metrics()
-        for _ in range(3):
-            self.send_heartbeat()
-            self.poll(0.01)
-        s = self.summary(time.perf_counter() - t0, started=True)
-        log.info("done: %s", s)
-        return s
+        """Wait for the start command, run the scenario, report the end; returns the drive summary
+        (this axis alone: firmware_sim.axes.run_axes runs several on one clock)."""
+        from firmware_sim.axes import run_axes
+
+        out = run_axes([self], start_timeout_s)
+        return out["axes"][0]
 
     def _run_open_loop_capture(self) -> None:
         """Open-loop voltage step (identification): stream the measured (ia, w) every
@@ -504,26 +517,6 @@ class Drive:
         self.poll(0.0)
         self.check_watchdog()
 
-    def _run_lockstep(self) -> None:
-        r = self.runner
-        for k_capture, k_effect in self.schedule:
-            self._advance_with_periodic(k_capture)
-            self.poll(0.0)
-            self.check_watchdog()
-            if self.state != P.CLOSED_LOOP:
-                continue
-            self._metrics_due()
-            seq = self.send_window()
-            self.awaited = seq   # its answer may come while we simulate on to the modelled arrival
-            self._advance_with_periodic(k_effect)
-            if not self.fallback or not self.host_gone:   # (a host that is still there answers in fallback)
-                self._await_answer(seq)
-            if self.pending is not None:
-                self._apply_pending()
-                if r.k - k_capture > self.period_steps:
-                    self.counters["deadline_misses"] += 1
-        self._advance_with_periodic(r.n_steps)
-
     def _await_answer(self, seq: int) -> None:
         if self.announce_waits:
             self.send("Lockstep_Await", {"X_Await_Window_Seq": seq, "X_Await_Sample": self.runner.k & 0xFFFFFFFF})
@@ -542,60 +535,6 @@ class Drive:
             self.answered.clear()
             self.awaited = None
 
-    def _run_realtime(self) -> None:
-        """Pace simulated time to the wall clock, never waiting for the host. The plant advances in
-        one numba call to the next event (a window to send, the effect sample of the oldest
-        unanswered window, a periodic tick, the end); the drive sleeps until the wall clock reaches
-        it and only then acts: sends the window, or takes the gains that arrived meanwhile, so
-        gains that arrive before their effect sample's wall time act at that sample. While an
-        answer is overdue it looks at the bus every chunk_s, so that late gains act on arrival."""
-        r = self.runner
-        chunk = max(1, round(self.link["chunk_s"] / self.dt))
-        tick = self.tick_steps
-        events = iter(self.schedule)
-        k_next, k_effect = next(events, (-1, -1))
-        at_instant = self.link["gains_take_effect"] == "at_instant"
-        self._warm_window()
-        t0 = time.monotonic()
-        overruns = 0
-        lags = []    # per event: how far the wall clock had passed its simulated time (s)
-        while not r.done:
-            self.poll(0.0)
-            self.check_watchdog()
-            target = min(k_next if k_next >= 0 else r.n_steps, (r.k // tick + 1) * tick, r.n_steps)
-            if self.pending is not None and self.hold_until is not None:
-                target = min(target, max(self.hold_until, r.k))
-            elif self.unanswered and not self.fallback:
-                k_due = self.unanswered[0][1]
-                target = min(target, k_due if k_due > r.k else r.k + chunk)
-            r.advance_to(target)
-            delay = t0 + r.k * self.dt - time.monotonic()
-            lags.append(max(0.0, -delay))
-            if delay > 0:
-                time.sleep(delay)
-            elif delay < -self.link["chunk_s"]:
-                # late: shift the schedule instead of sprinting to catch up, so that simulated
-                # samples keep standing for wall time (a host answer is never "late" by our lag)
-                overruns += 1
-                self.lag_s -= delay
-                t0 -= delay
-            self._periodic_duties()
-            if self.pending is not None and self.hold_until is not None and r.k >= self.hold_until:
-                self._apply_pending()      # held for its effect sample
-            if r.k == k_next:
-                if self.state == P.CLOSED_LOOP:
-                    self._metrics_due()
-                    seq = self.send_window()
-                    self.unanswered.append((seq, k_effect if at_instant else r.k))
-                k_next, k_effect = next(events, (-1, -1))
-        lag_ms = np.array(lags or [0.0]) * 1e3
-        self.realtime = {"lag_ms": {"p50": round(float(np.percentile(lag_ms, 50)), 3),
-                                    "p99": round(float(np.percentile(lag_ms, 99)), 3),
-                                    "max": round(float(lag_ms.max()), 3)},
-                         "overruns": overruns, "behind_ms": round(self.lag_s * 1e3, 3)}
-        self.counters["overruns"] = overruns
-        self.counters["max_lag_ms"] = self.realtime["lag_ms"]["max"]
-
     def _warm_window(self) -> None:
         """Encode one window unsent, so the first real one is not slowed by first-call costs."""
         states, u = self.runner.window()
@@ -607,7 +546,8 @@ class Drive:
         if self.fallback_step is not None and r.k > self.fallback_step:
             # RMS speed error (rad/s) while regulating on the held gains
             after = math.sqrt((r.ise - self.ise_at_fallback) / ((r.k - self.fallback_step) * self.dt))
-        return {"started": started, "ise": r.ise, "ise_after_startup": r.ise_after_startup, "samples": r.k,
+        return {"node_id": self.codec.node, "started": started, "ise": r.ise, "ise_after_startup": r.ise_after_startup,
+                "samples": r.k,
                 "sim_s": round(r.k * self.dt, 9),
                 "wall_s": wall_s, "fallback": self.fallback, "fallback_step": self.fallback_step,
                 "rms_error_after_fallback": after, "lag_ms": round(self.lag_s * 1e3, 3),

@@ -62,7 +62,8 @@ def modelled_latency_steps(bench: dict) -> int:
     link, tuner = bench["link"], bench["run"]["tuner"]
     if not link["model_latency"]:
         return 0
-    return answer_latency_steps(link, round(tuner["window_s"] / tuner["dt_s"]) + 1, tuner["dt_s"])
+    return answer_latency_steps(link, round(tuner["window_s"] / tuner["dt_s"]) + 1, tuner["dt_s"],
+                                bench.get("contention_s", 0.0))
 
 
 def tuner_lead(bench: dict) -> tuple[float, str]:
@@ -106,6 +107,7 @@ class Host:
                                                                              lead_s=lead_s, lead_when=lead_when)
         self.ref = reference_profile(run["scenario"])
         self.link = DriveLink(bus, bench["node_id"], self.link_cfg["bitrate"], self.link_cfg["data_bitrate"])
+        self.fd_answer = self.link_cfg["frames"] == "fd"   # answers in one Answer_FD frame
         self.asm = P.WindowAssembler()
         self.recorder = recorder
         if recorder is not None:
@@ -186,7 +188,15 @@ class Host:
     def _on_frame(self, f: P.Frame) -> bool:
         """Act on one frame; True when the drive reports the end of its scenario."""
         res = self.result
-        if f.name in ("Bench_Drive", "Exact_Sample"):
+        if f.name == "Capture_FD":
+            if f.signals["Fd_Part"] == 0 and f.signals["Fd_Ack_Count"]:   # the last gains' acknowledgement
+                res.acks[int(f.signals["Fd_Ack_Seq"])] = (int(f.signals["Fd_Ack_Result"]),
+                                                          int(f.signals["Fd_Effect_Sample"]))
+            w = self.asm.feed(f)
+            if w is not None:
+                self._answer(w)
+            self._answer_incomplete()
+        elif f.name in ("Bench_Drive", "Exact_Sample"):
             mux = f.signals.get("Drive_Mux")
             if mux == P.MUX_ACK:
                 res.acks[int(f.signals["Ack_Seq"])] = (int(f.signals["Ack_Result"]), int(f.signals["Effect_Sample"]))
@@ -258,7 +268,17 @@ class Host:
         """Answer window seq with no new gains."""
         if not inferred:
             self.answered.append(seq)
-        self.link.send("Bench_Host", {"Host_Mux": P.HOST_CYCLE_DONE, "Done_Window_Seq": seq, "Keep_Gains": 1})
+        self._done(seq, keep=True)
+
+    def _done(self, seq: int, keep: bool) -> None:
+        """Cycle_Done for window seq (on a CAN FD link, an Answer_FD that keeps the gains, or None
+        when the gains went in an Answer_FD already)."""
+        if self.fd_answer:
+            if keep:
+                self.link.send("Answer_FD", {"Ans_Window_Seq": seq, "Ans_Keep_Gains": 1, "Ans_Gains_Seq": 0,
+                                             "Ans_Kp": 0.0, "Ans_Ki": 0.0})
+            return
+        self.link.send("Bench_Host", {"Host_Mux": P.HOST_CYCLE_DONE, "Done_Window_Seq": seq, "Keep_Gains": int(keep)})
 
     def _answer_incomplete(self) -> None:
         """Windows that arrived incomplete are never tuned on: keep the gains (and say so, so that
@@ -296,21 +316,33 @@ class Host:
             res.cycles.append(c)
             seq = self.gains_seq
             self.gains_seq = (self.gains_seq + 1) & 0xFFFF
-            if self.link_cfg["quantization"] == "exact":   # float64 gains: no wire quantisation either way
-                name, signals = "Exact_Gains", {"X_Kp": float(c.gains[0]), "X_Ki": float(c.gains[1])}
-            else:
-                name, signals = "Set_Vel_Gains", {"Vel_Gain": c.gains[0], "Vel_Integrator_Gain": c.gains[1]}
-            crc = P.gains_crc(seq, P.layout(name).packer.encode(signals))   # pairs it with its number
-            self.link.send("Bench_Host", {"Host_Mux": P.HOST_GAINS_SEQ, "Gains_Seq": seq, "Gains_Crc": crc,
-                                          "Gains_Crc_Mode": 3})
-            self.link.send(name, signals)
+            self._send_gains(seq, w.seq, c.gains)
             res.sent[seq] = (w.end_sample, *c.gains)
         self.answered.append(w.seq)
-        self.link.send("Bench_Host", {"Host_Mux": P.HOST_CYCLE_DONE, "Done_Window_Seq": w.seq, "Keep_Gains": int(keep)})
+        self._done(w.seq, keep)
         if self.recorder is not None:   # after the answer: the drive simulates on while we write
             if not keep:
                 self.recorder.cycle(w, c, seq, dt=self.dt)
             self.recorder.flush()
+
+    def _send_gains(self, seq: int, window_seq: int, gains) -> None:
+        """Gains number seq: Gains_Seq (with the CRC that pairs it with its gains frame) and
+        Set_Vel_Gains (float32), or Exact_Gains (float64) with quantisation off; on a CAN FD link
+        one Answer_FD (float64 fields; float32 values unless quantisation is off)."""
+        exact = self.link_cfg["quantization"] == "exact"
+        if self.fd_answer:
+            kp, ki = (float(g) if exact else float(np.float32(g)) for g in gains)
+            self.link.send("Answer_FD", {"Ans_Window_Seq": window_seq, "Ans_Keep_Gains": 0, "Ans_Gains_Seq": seq,
+                                         "Ans_Kp": kp, "Ans_Ki": ki})
+            return
+        if exact:   # float64 gains: no wire quantisation either way
+            name, signals = "Exact_Gains", {"X_Kp": float(gains[0]), "X_Ki": float(gains[1])}
+        else:
+            name, signals = "Set_Vel_Gains", {"Vel_Gain": gains[0], "Vel_Integrator_Gain": gains[1]}
+        crc = P.gains_crc(seq, P.layout(name).packer.encode(signals))   # pairs it with its number
+        self.link.send("Bench_Host", {"Host_Mux": P.HOST_GAINS_SEQ, "Gains_Seq": seq, "Gains_Crc": crc,
+                                      "Gains_Crc_Mode": 3})
+        self.link.send(name, signals)
 
     def summary(self) -> dict:
         res = self.result
@@ -437,25 +469,37 @@ def open_bus(bench: dict, host: bool = False) -> can.BusABC:
         raise BusUnavailable(f"cannot open bus {bench['bus']}: {e}") from None
 
 
-def spawn_drive(bench: dict, config_path: str, sets: list[str], log_path: Path | None):
-    """Start the drive emulator: a thread for the in-process virtual bus, else a `firmware-sim` process."""
+def spawn_drive(bench: dict, config_path: str, sets: list[str], log_path: Path | None, seed: int | None = None):
+    """Start the drive emulator with every axis of `bench`: a thread for the in-process virtual
+    bus, else a `firmware-sim` process. Returns (thread or process, {"drives": {node: Drive},
+    "summary": firmware_sim.axes.run_axes's, once it ends} for a thread, else None)."""
+    nodes = [a["node_id"] for a in bench["axes"]]
     if bench["bus"]["interface"] == "virtual":
-        from firmware_sim.drive import Drive  # top layer only: the host proper never imports the emulator
+        # top layer only: the host proper never imports the emulator
+        from firmware_sim.axes import SharedBus, run_axes
+        from firmware_sim.drive import Drive
+        from hil.config import axis_view
 
         bus = open_bus(bench)
-        drive = Drive(bench, bus)
-        out: dict = {"drive": drive}   # the drive itself, and "summary" (Drive.run's) once it ends
+        if len(nodes) == 1:
+            drives = [Drive(bench, bus)]
+        else:
+            shared = SharedBus(bus, nodes)
+            drives = [Drive(axis_view(bench, n), shared.port(n)) for n in nodes]
+        out: dict = {"drives": {d.codec.node: d for d in drives}}
 
         def target():
             try:
-                out["summary"] = drive.run()
+                out["summary"] = run_axes(drives)
             finally:
                 bus.shutdown()
 
         th = threading.Thread(target=target, name="drive", daemon=True)
         th.start()
         return th, out
-    cmd = [sys.executable, "-m", "firmware_sim", "--config", config_path, "--node-id", str(bench["node_id"])]
+    cmd = [sys.executable, "-m", "firmware_sim", "--config", config_path, "--nodes", ",".join(map(str, nodes))]
+    if seed is not None:
+        cmd += ["--seed", str(seed)]
     for s in sets:
         cmd += ["--set", s]
     stderr = open(log_path, "w") if log_path else subprocess.DEVNULL  # noqa: SIM115 - owned by the process

@@ -181,7 +181,9 @@ class FaultBus(can.BusABC):
 
     @staticmethod
     def _is_cycle_done(m: can.Message, lay) -> bool:
-        return lay is not None and lay.name == "Bench_Host" and len(m.data) == 8 and m.data[0] == P.HOST_CYCLE_DONE
+        """A Cycle_Done, or an Answer_FD (a CAN FD link's whole answer, Cycle_Done included)."""
+        return lay is not None and ((lay.name == "Bench_Host" and len(m.data) == 8 and m.data[0] == P.HOST_CYCLE_DONE)
+                                    or (lay.name == "Answer_FD" and len(m.data) == lay.length))
 
     def _babble_share(self, now: float) -> float:
         b = self.cfg["babble"]
@@ -214,7 +216,7 @@ class FaultBus(can.BusABC):
         if lost is not None:
             self._event(direction, lost, m)
             if sync:     # the lockstep drive must not wait for an answer that will never come
-                seq = m.data[1] | m.data[2] << 8
+                seq = m.data[0] | m.data[1] << 8 if lay.name == "Answer_FD" else m.data[1] | m.data[2] << 8
                 node = (m.arbitration_id >> P.NODE_SHIFT) & P.NODE_MASK
                 self.counts[direction]["lockstep_syncs"] += 1
                 return [(P.Codec(node).encode("Lockstep_Sync", {"X_Sync_Window_Seq": seq}), 0.0)]

@@ -59,21 +59,28 @@ class DriveLink:
             m = self.bus.recv(max(0.0, t_end - time.monotonic()))
             if m is None:
                 return None
-            try:
-                f = self.codec.decode(m, sender="Drive")
-            except P.ProtocolError as e:
-                self.counters["rejected"] += 1
-                log.warning("rejected frame 0x%X: %s", m.arbitration_id, e)
-                continue
-            if f is None:
-                self.counters["ignored"] += 1
-                continue
-            self.counters["rx"] += 1
-            self._account(m)
-            self.last_rx_wall = time.monotonic()
-            if self.on_frame:
-                self.on_frame("rx", m, f.name, f.signals)
-            return f
+            f = self.accept(m)
+            if f is not None:
+                return f
+
+    def accept(self, m: can.Message) -> P.Frame | None:
+        """Decode, count and record one received frame; None for a rejected one (counted, logged)
+        or another node's or sender's (counted as ignored)."""
+        try:
+            f = self.codec.decode(m, sender="Drive")
+        except P.ProtocolError as e:
+            self.counters["rejected"] += 1
+            log.warning("rejected frame 0x%X: %s", m.arbitration_id, e)
+            return None
+        if f is None:
+            self.counters["ignored"] += 1
+            return None
+        self.counters["rx"] += 1
+        self._account(m)
+        self.last_rx_wall = time.monotonic()
+        if self.on_frame:
+            self.on_frame("rx", m, f.name, f.signals)
+        return f
 
     def start_heartbeat(self, period_s: float) -> None:
         """Host_Heartbeat every period_s through python-can's periodic sender."""

@@ -36,9 +36,10 @@ STD = {0x01: "Heartbeat", 0x02: "Estop", 0x07: "Set_Axis_State", 0x09: "Get_Enco
        0x0D: "Set_Input_Vel", 0x14: "Get_Iq", 0x18: "Clear_Errors", 0x1B: "Set_Vel_Gains", 0x1E: "Bench_Host",
        0x1F: "Bench_Drive"}
 EXT = {0x1FA00000: "Exact_Sample", 0x1FA00001: "Exact_Metrics", 0x1FA00002: "Exact_Gains",
-       0x1FA00003: "Lockstep_Sync", 0x1FA00004: "Lockstep_Await"}
+       0x1FA00003: "Lockstep_Sync", 0x1FA00004: "Lockstep_Await", 0x1FA00005: "Capture_FD",
+       0x1FA00006: "Answer_FD"}
 LENGTH = {"Estop": 0, "Clear_Errors": 0, "Set_Axis_State": 8, "Set_Input_Vel": 8, "Set_Vel_Gains": 8,
-          "Bench_Host": 8, "Exact_Gains": 16, "Lockstep_Sync": 8}
+          "Bench_Host": 8, "Exact_Gains": 16, "Lockstep_Sync": 8, "Answer_FD": 24}
 HOST_SENT = set(LENGTH)
 REQUESTS = {"Get_Iq", "Get_Encoder_Estimates"}   # remote requests the drive answers
 KP, KI = (0.0, 200.0), (0.0, 200.0)              # the drive's default limits (DRIVE_LIMITS)
@@ -64,8 +65,11 @@ def expected(m: can.Message):
     data = bytes(m.data)
     if len(data) != LENGTH[name]:
         return (P.WRONG_LENGTH, rid)
-    if name in ("Set_Vel_Gains", "Exact_Gains"):
-        kp, ki = struct.unpack("<ff" if name == "Set_Vel_Gains" else "<dd", data)
+    if name == "Answer_FD" and data[2] & 1:
+        return None                                   # Keep_Gains: a Cycle_Done (the real-time rig waits for nobody)
+    if name in ("Set_Vel_Gains", "Exact_Gains", "Answer_FD"):
+        kp, ki = (struct.unpack("<ff", data) if name == "Set_Vel_Gains" else
+                  struct.unpack("<dd", data if name == "Exact_Gains" else data[8:]))
         if not (math.isfinite(kp) and math.isfinite(ki)):
             return (P.NOT_FINITE, rid)
         if not (KP[0] <= kp <= KP[1] and KI[0] <= ki <= KI[1]):
@@ -133,6 +137,8 @@ gains_frame = st.one_of(
     st.builds(lambda d: _msg(0x1B, d), st.binary(min_size=9, max_size=64)),                  # too long
     st.builds(lambda kp, ki: _msg(0x1FA00002, struct.pack("<dd", kp, ki), ext=True, fd=True),
               st.one_of(SPECIAL, st.floats()), st.one_of(SPECIAL, st.floats())),
+    st.builds(lambda head, kp, ki: _msg(0x1FA00006, head + struct.pack("<dd", kp, ki), ext=True, fd=True),   # Answer_FD
+              st.binary(min_size=8, max_size=8), st.one_of(SPECIAL, st.floats()), st.one_of(SPECIAL, st.floats())),
 )
 bench_host_frame = st.builds(
     lambda mux, rest: _msg(0x1E, bytes([mux]) + rest),
@@ -236,7 +242,7 @@ def test_ten_thousand_hostile_frames_never_change_the_gains(rig, frames, via_bus
     assert P.ACK_APPLIED not in acks
     gains_rejects = [e[0] for e, m in zip(map(expected, frames), frames, strict=True)
                      if e is not None and e[0] in (P.NOT_FINITE, P.OUT_OF_BOUNDS)
-                     and P.split_id(m.arbitration_id)[1] == (0x02 if m.is_extended_id else 0x1B)]
+                     and P.split_id(m.arbitration_id)[1] in ((0x02, 0x06) if m.is_extended_id else (0x1B,))]
     assert acks == [P.ACK_NOT_FINITE if c == P.NOT_FINITE else P.ACK_OUT_OF_BOUNDS for c in gains_rejects]
 
 

@@ -207,7 +207,7 @@ def _rig(*sets: str, record=None):
     finally:
         bus.shutdown()
         drive.join(30)
-    return bench, host, out["drive"], summary
+    return bench, host, out["drives"][bench["node_id"]], summary
 
 
 def _f32(x: float) -> float:

@@ -15,7 +15,12 @@ machine during the run; null off Linux), host {cpu_pct} (this process's CPU over
 one core, less a drive thread's) and, with --spawn-drive, drive {cpu_pct, lag_ms {p50, p99,
 max}, overruns, behind_ms} (its real-time figures: how far the wall clock ran ahead of its
 simulated time at its events; lag null in lockstep).
-Exit 0 when the scenario completed; 1 when the drive is lost; 2 on a bad config.
+A config with several axes (`axes:`, e.g. configs/bench/arm6-lockstep-fd.yaml) runs one tuner
+per node on the one bus; the JSON then has the totals at the top level (cycles, misses, frames,
+bus load of every axis together) and `axes`, one entry per node (node_id, ise,
+ise_after_startup, cycles, deadline_misses, late_effects, frames, ...); `--nodes 1,3` picks some.
+A node that falls silent is named in `lost_nodes` while the others carry on.
+Exit 0 when every scenario completed; 1 when a drive is lost; 2 on a bad config.
 """
 
 from __future__ import annotations
@@ -35,7 +40,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", required=True, metavar="FILE", help="bench config (configs/bench/*.yaml)")
     p.add_argument("--spawn-drive", action="store_true",
                    help="start the drive emulator too (a thread on the virtual bus, else a firmware-sim process)")
-    p.add_argument("--seed", type=int, help="seed of the run (overrides run.seed)")
+    p.add_argument("--seed", type=int, help="seed of the run (overrides run.seed; axis i of several: seed + i)")
+    p.add_argument("--nodes", metavar="N,M", help="the axes to run, by node id (default: every axis of the config)")
     p.add_argument("--set", dest="sets", action="append", default=[], metavar="PATH=VALUE",
                    help="override a field: link.*, bus.*, node_id, time_mode, or motor./scenario./tuner.*")
     p.add_argument("--drive-log", metavar="FILE",
@@ -46,12 +52,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from hil import rtsched
-    from hil.bench import Host, open_bus, spawn_drive
-    from hil.config import load_bench
+    from hil.bench import open_bus, spawn_drive
+    from hil.config import load_bench, parse_nodes
+    from hil.hosts import Hosts
     from hil.link import DriveLost
 
-    sets = list(args.sets) + ([f"run.seed={args.seed}"] if args.seed is not None else [])
-    bench = load_bench(args.config, sets)
+    sets = list(args.sets)
+    bench = load_bench(args.config, sets, seed=args.seed, nodes=parse_nodes(args.nodes))
     drive = drive_out = None
     drive_process = args.spawn_drive and bench["bus"]["interface"] != "virtual"   # else a thread logging here
     log_path = None
@@ -67,14 +74,15 @@ def run(args: argparse.Namespace) -> int:
         # simulates, so it writes the record itself; with the drive in this process (virtual bus),
         # a writer process takes the work off the interpreter both share
         in_process_drive = args.spawn_drive and bench["bus"]["interface"] == "virtual"
-        recorder = Recorder(args.record, node_id=bench["node_id"], bus_channel=str(bench["bus"].get("channel", "")),
-                            background=in_process_drive)
+        one = len(bench["axes"]) == 1   # (several axes: the host hands every frame over decoded)
+        recorder = Recorder(args.record, node_id=bench["node_id"] if one else None,
+                            bus_channel=str(bench["bus"].get("channel", "")), background=in_process_drive)
         recorder.config(bench)
     bus = open_bus(bench, host=True)
     try:
-        host = Host(bench, bus, recorder=recorder)
+        host = Hosts(bench, bus, recorder=recorder)
         if args.spawn_drive:
-            drive, drive_out = spawn_drive(bench, args.config, sets, log_path)
+            drive, drive_out = spawn_drive(bench, args.config, sets, log_path, seed=args.seed)
         # the host's affinity, SCHED_FIFO, memory lock (realtime.host), after the spawn: a child
         # process would inherit them (the drive's own are realtime.drive, applied by firmware-sim)
         rtsched.apply(bench.get("realtime", {}).get("host"), "host", "hil bench")
@@ -90,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
         bus.shutdown()
         drive_summary = _reap(drive, drive_out)
         if "out" in locals():
-            out["ise_after_startup"] = _ise_after_startup(drive_summary, drive_out)
+            _add_ise_after_startup(out, drive_summary, drive_out)
         if recorder is not None and not recorder.closed:
             if "out" in locals():
                 out["log"] = args.record
@@ -98,6 +106,10 @@ def run(args: argparse.Namespace) -> int:
             recorder.finish()
     if drive_summary:
         out["drive"] = drive_figures(drive_summary)
+        if len(out["axes"]) > 1:
+            by_node = {s.get("node_id"): s for s in drive_summary["axes"]}
+            for a in out["axes"]:
+                a["drive"] = axis_drive_figures(by_node.get(a["node_id"], {}))
         if not drive_process:   # the drive was a thread of this process: its CPU is not the host's
             out["host"]["cpu_s"] = round(out["host"]["cpu_s"] - drive_summary.get("cpu_s", 0.0), 4)
             out["host"]["cpu_pct"] = round(100.0 * out["host"]["cpu_s"] / out["wall_s"], 1) if out["wall_s"] else None
@@ -106,10 +118,18 @@ def run(args: argparse.Namespace) -> int:
         out["drive_log"] = args.drive_log
     elif log_path is not None:
         log_path.unlink(missing_ok=True)   # the run went well: no temp file left behind
+    several = len(out["axes"]) > 1
     emit(out, args.json, [
+        f"bench {out['time_mode']} ({out['quantization']}), {len(out['axes'])} axes: over {out['sim_s']} s in "
+        f"{out['wall_s']:.2f} s" if several else
         f"bench {out['time_mode']} ({out['quantization']}): ISE {out['ise']:.4f} over {out['sim_s']} s "
         f"in {out['wall_s']:.2f} s" + (f" (after start-up: {out['ise_after_startup']:.4f})"
                                         if out["ise_after_startup"] is not None else ""),
+        *([f"  node {a['node_id']:2d}: ISE {a['ise']:.4f}"
+           + (f" (after start-up {a['ise_after_startup']:.4f})" if a.get("ise_after_startup") is not None else "")
+           + f"  cycles {a['cycles']}  misses {a['deadline_misses']}  late {a['late_effects']}  "
+           f"lost frames {a['frames']['lost']}" + (f"  LOST: {a['lost']}" if "lost" in a else "")
+           for a in out["axes"]] if several else []),
         f"  cycles {out['cycles']}  deadline misses {out['deadline_misses']}  bus load {out['bus_load_pct']:.1f} %",
         f"  frames tx {out['frames']['tx']} rx {out['frames']['rx']} rejected {out['frames']['rejected']} "
         f"lost {out['frames']['lost']}",
@@ -121,6 +141,10 @@ def run(args: argparse.Namespace) -> int:
         *([f"  faults {json.dumps(_injected(out['faults']))}  incomplete windows {out['incomplete_windows']}  "
            f"unacked {out['unacked']}"] if "faults" in out else []),
     ])
+    if out.get("lost_nodes"):
+        print(f"hil bench: node(s) {', '.join(out['lost_nodes'])} lost: "
+              + "; ".join(f"node {n}: {why}" for n, why in out["lost_nodes"].items()), file=sys.stderr)
+        return 1
     return 0
 
 
@@ -130,16 +154,22 @@ def _injected(faults: dict) -> dict:
             for d, c in faults.items()}
 
 
+def axis_drive_figures(summary: dict) -> dict:
+    """One emulated axis's own counters and outcome (several axes: each entry's `drive`)."""
+    return {k: summary.get(k) for k in ("ise", "fallback", "fallback_step", "rejected", "unpaired_gains",
+                                        "stale_gains", "repeated_answers", "lockstep_syncs", "deadline_misses")}
+
+
 def drive_figures(summary: dict) -> dict:
     """The spawned drive's own figures: CPU (% of one core over its scenario) and, in real time,
     how far the wall clock ran ahead of its simulated time (lag_ms p50 / p99 / max over its events,
     overruns, behind_ms: the schedule shifts in all); null lag in lockstep."""
     rt = summary.get("realtime") or {}
-    return {"cpu_pct": summary.get("cpu_pct"), "lag_ms": rt.get("lag_ms"), "overruns": rt.get("overruns"),
-            "behind_ms": rt.get("behind_ms"), "ise": summary.get("ise"), "fallback": summary.get("fallback"),
-            "fallback_step": summary.get("fallback_step"),
-            **{k: summary.get(k) for k in ("rejected", "unpaired_gains", "stale_gains", "repeated_answers",
-                                           "lockstep_syncs", "deadline_misses")}}
+    figures = {"cpu_pct": summary.get("cpu_pct"), "lag_ms": rt.get("lag_ms"), "overruns": rt.get("overruns"),
+               "behind_ms": rt.get("behind_ms")}
+    if len(summary["axes"]) == 1:
+        figures.update(axis_drive_figures(summary["axes"][0]))
+    return figures
 
 
 def _reap(drive, drive_out: dict | None) -> dict | None:
@@ -158,15 +188,24 @@ def _reap(drive, drive_out: dict | None) -> dict | None:
         return None
     lines = (text or "").strip().splitlines()
     try:
-        return json.loads(lines[-1]) if lines else None
+        s = json.loads(lines[-1]) if lines else None
     except json.JSONDecodeError:
         return None
+    if s is not None and "axes" not in s:   # one axis: firmware-sim prints its Drive summary
+        s = {"axes": [s], "cpu_pct": s.get("cpu_pct"), "realtime": s.get("realtime"), "started": s.get("started")}
+    return s
 
 
-def _ise_after_startup(drive_summary: dict | None, drive_out: dict | None) -> float | None:
-    """The drive's true ISE from the end of the first tuning period on (rad^2/s), from its summary;
-    for a drive in this process, from its runner if its summary does not carry it."""
-    value = (drive_summary or {}).get("ise_after_startup")
-    if value is None and drive_out and "drive" in drive_out and drive_summary is not None:
-        value = drive_out["drive"].runner.ise_after_startup
-    return value
+def _add_ise_after_startup(out: dict, drive_summary: dict | None, drive_out: dict | None) -> None:
+    """Each axis's true ISE from the end of its first tuning period on (rad^2/s), from the
+    drive's summary (for a drive in this process, from its runner); null without a spawned
+    drive. One axis: also at the top level."""
+    by_node = {s.get("node_id"): s for s in (drive_summary or {}).get("axes", [])}
+    drives = (drive_out or {}).get("drives", {})
+    for a in out["axes"]:
+        value = by_node.get(a["node_id"], {}).get("ise_after_startup")
+        if value is None and a["node_id"] in drives and drive_summary is not None:
+            value = drives[a["node_id"]].runner.ise_after_startup
+        a["ise_after_startup"] = value
+    if len(out["axes"]) == 1:
+        out["ise_after_startup"] = out["axes"][0]["ise_after_startup"]

@@ -24,9 +24,10 @@ from hil.config.schema import (
     Sequence,
     Spec,
 )
-from hil.protocol.budget import answer_latency_s
+from hil.protocol.budget import answer_latency_s, axes_contention_s
 
-__all__ = ["ConfigError", "CONFIG_DIR", "build_run", "load_bench", "load_run", "load_section", "section_path"]
+__all__ = ["ConfigError", "CONFIG_DIR", "axis_view", "build_run", "load_bench", "load_run", "load_section",
+           "parse_nodes", "section_path", "select_nodes"]
 
 CONFIG_DIR = Path(os.environ.get("HIL_CONFIG_DIR", Path(__file__).resolve().parents[2] / "configs"))
 
@@ -389,6 +390,7 @@ TIME_MODES = ("lockstep", "realtime")
 LINK = Fields({
     "bitrate": POS,
     "data_bitrate": Nullable(POS),
+    "frames": Choice("classic", "fd"),      # fd: the window and the answer in CAN FD frames (Capture_FD, Answer_FD)
     "quantization": Choice("wire", "exact"),
     "model_latency": Choice(True, False),
     "latency_compensation": Choice("none", "always", "reference_changes", "transients"),
@@ -405,7 +407,8 @@ LINK = Fields({
     "chunk_s": POS,
     "capture_every_s": POS,
     "clear_errors": Choice("auto", "never"),
-}, defaults={"clear_errors": "auto", "bitrate": 1_000_000, "data_bitrate": None, "quantization": "wire",
+}, defaults={"clear_errors": "auto", "bitrate": 1_000_000, "data_bitrate": None, "frames": "classic",
+             "quantization": "wire",
              "model_latency": True,
              "latency_compensation": "transients", "gains_take_effect": "at_instant",
              "host_allowance_s": 5.0e-4, "heartbeat_period_s": 0.1, "encoder_period_s": 0.01, "metrics_every": 10,
@@ -457,7 +460,8 @@ FAULTS = Fields({
     "babble": Fields({"id": Number(min=0, max=0x7FF, integer=True), "rate_hz": NONNEG, "at_s": NONNEG,
                       "for_s": NONNEG}, defaults={"id": 0, "rate_hz": 0.0, "at_s": 0.0, "for_s": 0.0}),
 }, defaults={"seed": None, "drive_to_host": None, "host_to_drive": None, "babble": None})
-BENCH_FIELDS = ("run", "bus", "node_id", "time_mode", "link", "drive", "realtime", "faults")
+BENCH_FIELDS = ("run", "bus", "node_id", "axes", "time_mode", "link", "drive", "realtime", "faults")
+AXIS_FIELDS = ("node_id", "run", "seed", "set", "window_offset_s")
 
 
 def _bus_section(ref, base: Path | None, file: str) -> tuple[dict, str]:
@@ -479,11 +483,15 @@ def _bus_section(ref, base: Path | None, file: str) -> tuple[dict, str]:
     return bus, source
 
 
-def load_bench(path: str | os.PathLike, sets: list[str] | tuple = (), seed: int | None = None) -> dict:
-    """Load and validate a bench config: a run plus bus, node id, time mode, link and drive limits.
+def load_bench(path: str | os.PathLike, sets: list[str] | tuple = (), seed: int | None = None,
+               nodes: list[int] | None = None) -> dict:
+    """Load and validate a bench config: a run plus bus, node id, time mode, link and drive limits,
+    or several axes (`axes`: a node id and a run each) on one bus.
 
-    sets: overrides; paths starting with motor., scenario. or tuner. go to the run, others to
-    the bench (e.g. link.quantization=exact, node_id=3, bus.channel=vcan1).
+    sets: overrides; paths starting with motor., scenario. or tuner. go to the run (every
+    axis's), others to the bench (e.g. link.quantization=exact, node_id=3, bus.channel=vcan1).
+    seed: the run's seed (axis i of a multi-axis config: seed + i). nodes: the axes to keep
+    (select_nodes); for a single-axis config one node id, which becomes its node_id.
     """
     p = Path(path)
     raw = _read_yaml(p)
@@ -507,36 +515,159 @@ def load_bench(path: str | os.PathLike, sets: list[str] | tuple = (), seed: int 
         if key.split(".", 1)[0] not in BENCH_FIELDS:
             raise ConfigError("--set", key, f"must start with one of {', '.join(SECTIONS + BENCH_FIELDS)}")
         _assign(raw, key, parse_yaml(text))
-    run_ref = raw.get("run")
-    if isinstance(run_ref, str):
-        rp = Path(run_ref)
-        if not rp.is_absolute() and not rp.exists():
-            rp = p.parent / rp
-        run = build_run(str(rp), seed=seed, sets=run_sets)
-    elif isinstance(run_ref, dict):
-        run = build_run(run_ref, seed=seed, sets=run_sets, base=p.parent, file=file)
+    if nodes is not None and "axes" not in raw:
+        if len(nodes) != 1:
+            raise ConfigError("--nodes", "nodes", f"{file} has one axis: give one node id, got {nodes}")
+        raw["node_id"] = nodes[0]
+        nodes = None
+    if "axes" in raw:
+        axes = _axes(raw, p, file, run_sets, seed)
     else:
-        raise ConfigError(file, "run", "missing: a run config path or mapping (motor, scenario, tuner, seed)")
-    node = Number(min=0, max=63, integer=True).check(raw.get("node_id", 0), "node_id", file)
+        run = _bench_run(raw.get("run"), p, file, run_sets, seed)
+        node = Number(min=0, max=63, integer=True).check(raw.get("node_id", 0), "node_id", file)
+        axes = [{"node_id": node, "run": run, "window_offset_s": 0.0}]
     mode = Choice(*TIME_MODES).check(raw.get("time_mode", "lockstep"), "time_mode", file)
     link = LINK.check(raw.get("link"), "link", file)
     drive = DRIVE_LIMITS.check(raw.get("drive"), "drive", file)
     realtime = REALTIME.check(raw.get("realtime"), "realtime", file)
     faults = FAULTS.check(raw.get("faults"), "faults", file)
     if faults["seed"] is None:
-        faults["seed"] = run["seed"]
-    tuner = run["tuner"]
-    window_samples = round(tuner["window_s"] / tuner["dt_s"]) + 1
-    if link["quantization"] == "wire" and window_samples > 11:
-        raise ConfigError(file, "link.quantization", "a wire (classic CAN) window carries at most 11 samples; "
-                          "shorten tuner.window_s or use quantization: exact")
-    if link["gains_take_effect"] == "at_instant" and link["model_latency"]:
-        latency = answer_latency_s(link, window_samples)
-        if latency >= tuner["period_s"]:
-            raise ConfigError(file, "link.gains_take_effect",
-                              f"at_instant takes each window the answer latency ({latency * 1e3:.3g} ms) before its "
-                              f"tuning instant, which must stay under the tuning period ({tuner['period_s'] * 1e3:.3g} "
-                              "ms); lower link.host_allowance_s or use on_arrival")
-    return {"run": run, "bus": bus, "node_id": node, "time_mode": mode, "link": link, "drive": drive,
-            "realtime": realtime, "faults": faults,
-            "sources": {"bench": file, "bus": bus_source, **run["sources"]}}
+        faults["seed"] = axes[0]["run"]["seed"]
+    bench = {"bus": bus, "time_mode": mode, "link": link, "drive": drive, "realtime": realtime, "faults": faults,
+             "sources": {"bench": file, "bus": bus_source, **axes[0]["run"]["sources"]}}
+    return select_nodes(_with_axes(bench, axes, file), nodes)
+
+
+def parse_nodes(text: str | None) -> list[int] | None:
+    """--nodes "0,1,2" -> [0, 1, 2] (None for None)."""
+    if text is None:
+        return None
+    try:
+        nodes = [int(x) for x in str(text).split(",") if x.strip()]
+    except ValueError:
+        raise ConfigError("--nodes", "nodes", f"must be node ids separated by commas, got {text!r}") from None
+    if not nodes:
+        raise ConfigError("--nodes", "nodes", "no node id given")
+    return nodes
+
+
+def _with_axes(bench: dict, axes: list[dict], file: str) -> dict:
+    """bench with its axes (each with its contention_s on the shared bus) and, for the code that
+    serves one axis, the first axis's run, node_id and contention_s at the top level."""
+    link = bench["link"]
+    for a in axes:
+        tuner = a["run"]["tuner"]
+        window_samples = round(tuner["window_s"] / tuner["dt_s"]) + 1
+        if link["quantization"] == "wire" and window_samples > 11:
+            raise ConfigError(file, "link.quantization", "a wire window carries at most 11 samples; "
+                              "shorten tuner.window_s or use quantization: exact")
+    contention = axes_contention_s(link, axes) if link["model_latency"] else [0.0] * len(axes)
+    axes = [{**a, "contention_s": c} for a, c in zip(axes, contention, strict=True)]
+    for a in axes:
+        tuner = a["run"]["tuner"]
+        if link["gains_take_effect"] == "at_instant" and link["model_latency"]:
+            latency = answer_latency_s(link, round(tuner["window_s"] / tuner["dt_s"]) + 1, a["contention_s"])
+            if latency >= tuner["period_s"]:
+                raise ConfigError(file, "link.gains_take_effect",
+                                  f"at_instant takes each window the answer latency ({latency * 1e3:.3g} ms, node "
+                                  f"{a['node_id']}) before its tuning instant, which must stay under the tuning period "
+                                  f"({tuner['period_s'] * 1e3:.3g} ms); lower link.host_allowance_s or use on_arrival")
+    first = axes[0]
+    return {**bench, "axes": axes, "run": first["run"], "node_id": first["node_id"],
+            "contention_s": first["contention_s"]}
+
+
+def axis_view(bench: dict, node_id: int) -> dict:
+    """The bench as one axis's code sees it: that axis's run, node_id and contention_s at the top
+    level (the bus, link, drive limits and faults are the bench's)."""
+    for a in bench["axes"]:
+        if a["node_id"] == node_id:
+            return {**bench, "run": a["run"], "node_id": node_id, "contention_s": a["contention_s"]}
+    raise KeyError(node_id)
+
+
+def select_nodes(bench: dict, nodes: list[int] | None, file: str = "--nodes") -> dict:
+    """The bench with only the axes of `nodes` (None: all), their bus contention recomputed
+    among themselves (an axis run alone has none)."""
+    if nodes is None:
+        return bench
+    known = [a["node_id"] for a in bench["axes"]]
+    unknown = [n for n in nodes if n not in known]
+    if unknown or not nodes:
+        raise ConfigError(file, "nodes", f"node(s) {unknown or nodes} not among the config's axes {known}")
+    axes = [{k: v for k, v in a.items() if k != "contention_s"} for a in bench["axes"] if a["node_id"] in nodes]
+    return _with_axes(bench, axes, file)
+
+
+def _bench_run(run_ref, p: Path, file: str, run_sets, seed) -> dict:
+    if isinstance(run_ref, str):
+        rp = Path(run_ref)
+        if not rp.is_absolute() and not rp.exists():
+            rp = p.parent / rp
+        return build_run(str(rp), seed=seed, sets=run_sets)
+    if isinstance(run_ref, dict):
+        return build_run(run_ref, seed=seed, sets=run_sets, base=p.parent, file=file)
+    raise ConfigError(file, "run", "missing: a run config path or mapping (motor, scenario, tuner, seed)")
+
+
+def _axes(raw: dict, p: Path, file: str, run_sets, seed) -> list[dict]:
+    """The axes of a multi-axis bench config: each a node id and a run, the top-level run (a
+    mapping) being every axis's default; seed S on the command line gives axis i seed S + i.
+    Tuning instants are staggered across the period: window_offset_s, by default i / n of it."""
+    items = raw["axes"]
+    if "node_id" in raw:
+        raise ConfigError(file, "node_id", "a config with axes gives each axis its node_id (axes[i].node_id)")
+    if not isinstance(items, list) or not items:
+        raise ConfigError(file, "axes", f"must be a non-empty list of axes (node_id, run), got {items!r}")
+    default = raw.get("run") or {}
+    if isinstance(default, str):
+        default = _read_yaml(Path(default) if Path(default).is_absolute() else p.parent / default)
+    if not isinstance(default, dict):
+        raise ConfigError(file, "run", "with axes, the run (every axis's default) must be a mapping or a run file")
+    axes, seen = [], set()
+    for i, item in enumerate(items):
+        where = f"axes[{i}]"
+        if not isinstance(item, dict):
+            raise ConfigError(file, where, f"must be a mapping (node_id, run, seed, window_offset_s), got {item!r}")
+        for key in item:
+            if key not in AXIS_FIELDS:
+                raise ConfigError(file, f"{where}.{key}", f"unknown field; known fields: {', '.join(AXIS_FIELDS)}")
+        if "node_id" not in item:
+            raise ConfigError(file, f"{where}.node_id", "missing required field")
+        node = Number(min=0, max=63, integer=True).check(item["node_id"], f"{where}.node_id", file)
+        if node in seen:
+            raise ConfigError(file, f"{where}.node_id", f"node {node} is already another axis's")
+        seen.add(node)
+        own = item.get("run") or {}
+        if not isinstance(own, dict):
+            raise ConfigError(file, f"{where}.run", f"must be a mapping (motor, scenario, tuner, seed), got {own!r}")
+        run_raw = {**default, **own, **({"seed": item["seed"]} if "seed" in item else {})}
+        own_sets = item.get("set") or []   # this axis's overrides (motor.J=...), before the command line's
+        if not isinstance(own_sets, list) or not all(isinstance(s, str) for s in own_sets):
+            raise ConfigError(file, f"{where}.set", f"must be a list of section.field=value strings, got {own_sets!r}")
+        try:
+            run = build_run(run_raw, seed=None if seed is None else seed + i, sets=own_sets + list(run_sets),
+                            base=p.parent, file=file)
+        except ConfigError as e:
+            raise ConfigError(e.file, f"{where}.run.{e.path}" if e.file == file else e.path, e.reason) from None
+        axes.append({"node_id": node, "run": run, "offset_raw": item.get("window_offset_s")})
+    t0 = axes[0]["run"]["tuner"]
+    for i, a in enumerate(axes):
+        t = a["run"]["tuner"]
+        for key in ("dt_s", "period_s"):
+            if t[key] != t0[key]:
+                raise ConfigError(file, f"axes[{i}].run.tuner.{key}",
+                                  f"{t[key]} differs from axes[0]'s {t0[key]}: the axes share one clock and one period")
+        off = a.pop("offset_raw")
+        if off is None:
+            off = round(i * t["period_s"] / len(axes) / t["dt_s"]) * t["dt_s"]
+        off = NONNEG.check(off, f"axes[{i}].window_offset_s", file)
+        if off >= t["period_s"]:
+            raise ConfigError(file, f"axes[{i}].window_offset_s",
+                              f"must be under the tuning period ({t['period_s']} s)")
+        if off:
+            _check_ratio(file, f"axes[{i}].window_offset_s", off, t["dt_s"], "window_offset_s")
+        a["window_offset_s"] = off
+        t["first_tuning_s"] = round((t["first_tuning_s"] + off) / t["dt_s"]) * t["dt_s"]
+    return axes
+

@@ -61,22 +61,131 @@ def load_table(per_period: dict[str, tuple[int, int, bool, bool]], period_s: flo
     return {"messages": rows, "total_load_pct": 100.0 * total, "bitrate": bitrate, "period_s": period_s}
 
 
-def answer_latency_s(link: dict, window_samples: int) -> float:
+def _fd(link: dict) -> bool:
+    return link.get("frames", "classic") == "fd"
+
+
+def window_frames_spec(link: dict, window_samples: int) -> list[tuple[int, bool, bool]]:
+    """(bytes, extended, fd) of each frame of one capture window at a link's settings."""
+    if link["quantization"] == "exact":
+        return [(8, False, False)] + [(64, True, True)] * window_samples
+    if _fd(link):
+        return [(64, True, True)] * 2
+    return [(8, False, False)] * (window_samples + 2)
+
+
+def answer_frames_spec(link: dict) -> list[tuple[int, bool, bool]]:
+    """(bytes, extended, fd) of each frame of the host's answer: Answer_FD on a CAN FD link, else
+    Gains_Seq, the gains (Set_Vel_Gains, or Exact_Gains with quantisation off) and Cycle_Done."""
+    if _fd(link):
+        return [(24, True, True)]
+    if link["quantization"] == "exact":
+        return [(8, False, False), (16, True, True), (8, False, False)]
+    return [(8, False, False)] * 3
+
+
+def frames_time_s(link: dict, spec: list[tuple[int, bool, bool]]) -> float:
+    """Worst-case bus time (s) of frames given as (bytes, extended, fd)."""
+    return sum(frame_time_s(n, link["bitrate"], extended=ext, fd=fd, data_bitrate=link["data_bitrate"])
+               for n, ext, fd in spec)
+
+
+def answer_latency_s(link: dict, window_samples: int, contention_s: float = 0.0) -> float:
     """Modelled time (s) from a tuning instant to the arrival of the host's answer at the drive:
-    the capture window's frames, the host allowance, and the answer's frames (Gains_Seq, the gains,
-    Cycle_Done), each at worst-case stuffing. link: a bench config's link section."""
-    br, dbr = link["bitrate"], link["data_bitrate"]
-    exact = link["quantization"] == "exact"
-    if exact:
-        window = frame_time_s(8, br) + window_samples * frame_time_s(64, br, extended=True, fd=True,
-                                                                      data_bitrate=dbr)
-        answer = 2 * frame_time_s(8, br) + frame_time_s(16, br, extended=True, fd=True, data_bitrate=dbr)
-    else:
-        window = (window_samples + 2) * frame_time_s(8, br)
-        answer = 3 * frame_time_s(8, br)
-    return window + link["host_allowance_s"] + answer
+    the capture window's frames, the host allowance, and the answer's frames, each at worst-case
+    stuffing, plus `contention_s`, the other axes' frames that can win the bus ahead of this
+    axis's (axes_contention_s). link: a bench config's link section."""
+    return (frames_time_s(link, window_frames_spec(link, window_samples)) + link["host_allowance_s"]
+            + frames_time_s(link, answer_frames_spec(link)) + contention_s)
 
 
-def answer_latency_steps(link: dict, window_samples: int, dt: float) -> int:
+def answer_latency_steps(link: dict, window_samples: int, dt: float, contention_s: float = 0.0) -> int:
     """answer_latency_s in whole samples of dt (s), rounded up: the drive applies gains on a sample."""
-    return math.ceil(answer_latency_s(link, window_samples) / dt - 1e-9)
+    return math.ceil(answer_latency_s(link, window_samples, contention_s) / dt - 1e-9)
+
+
+def axis_traffic(link: dict, tuner: dict) -> dict[str, tuple[float, int, bool, bool]]:
+    """Frames of one axis per tuning period: {message: (count, bytes, extended, fd)}, count as
+    frames of that size (the window and the answer as their frames at the link's settings)."""
+    period = tuner["period_s"]
+    n1 = round(tuner["window_s"] / tuner["dt_s"]) + 1
+    per: dict[str, tuple[float, int, bool, bool]] = {}
+    for name, spec in (("Capture window", window_frames_spec(link, n1)), ("Answer", answer_frames_spec(link))):
+        for n, ext, fd in sorted(set(spec)):
+            kind = f"{'FD' if fd else 'classic'} {n} B{', 29-bit' if ext else ''}"
+            per[f"{name} ({kind})"] = (spec.count((n, ext, fd)), n, ext, fd)
+    if not _fd(link) or link["quantization"] == "exact":   # (on CAN FD the ack rides in the next window)
+        per["Gains_Ack"] = (1, 8, False, False)
+    per["Heartbeat + Encoder_Estimates"] = (period / link["heartbeat_period_s"] + period / link["encoder_period_s"],
+                                            8, False, False)
+    per["Host_Heartbeat"] = (period / link["host_heartbeat_period_s"], 8, False, False)
+    per["Metrics"] = (1 / link["metrics_every"], 8, False, False)
+    return per
+
+
+def axes_contention_s(link: dict, axes: list[dict]) -> list[float]:
+    """For each axis (node_id, window_offset_s, run), the worst-case time (s) by which the other
+    axes' frames delay its answer on a shared bus (lower id wins arbitration, and node_id << 5 |
+    command makes every frame of a lower node win). The axis's window and answer are laid on
+    the period's timeline: each waits out the window and answer spans of every lower node that it
+    meets (modulo the tuning period), and their periodic frames (a heartbeat and encoder
+    estimates each, sent together at the period's start), the host allowance running meanwhile;
+    on top, one frame of the longest kind already on the bus when it starts (frames are not
+    pre-empted). With gains taking effect at
+    the instant the capture is the latency before the axis's offset: a fixed point, and where it
+    does not settle, the largest latency it went through."""
+    n = len(axes)
+    if n < 2:
+        return [0.0] * n
+    period = axes[0]["run"]["tuner"]["period_s"]
+    longest = max(frame_time_s(b, link["bitrate"], extended=e, fd=f, data_bitrate=link["data_bitrate"])
+                  for b, e, f in window_frames_spec(link, MAX_SAMPLES) + answer_frames_spec(link))
+    periodic = frame_time_s(8, link["bitrate"])
+    answer = frames_time_s(link, answer_frames_spec(link))
+    at_instant = link["gains_take_effect"] == "at_instant"
+    busy: list[tuple[int, float, float]] = []   # (node, start, length) of the spans laid so far
+    out = [0.0] * n
+    for i in sorted(range(n), key=lambda i: axes[i]["node_id"]):
+        a = axes[i]
+        tuner = a["run"]["tuner"]
+        window = frames_time_s(link, window_frames_spec(link, round(tuner["window_s"] / tuner["dt_s"]) + 1))
+        base = window + link["host_allowance_s"] + answer
+        lower = [(s, length) for node, s, length in busy if node < a["node_id"]]
+        n_lower = len({node for node, _s, _l in busy if node < a["node_id"]})
+        if n_lower:   # their heartbeats and encoder estimates, all sent at the period's start (sample 0 mod period)
+            lower.append((0.0, 2 * periodic * n_lower))
+        extra = longest
+        latency, worst = base + extra, 0.0
+        for _ in range(8):
+            capture = a["window_offset_s"] - latency if at_instant else a["window_offset_s"]
+            w_end = _send(capture, window, lower, period)
+            a_end = _send(w_end + link["host_allowance_s"], answer, lower, period)
+            new = a_end - capture + extra
+            worst = max(worst, new)
+            if abs(new - latency) < 1e-9 or not at_instant:
+                worst = new
+                break
+            latency = new
+        out[i] = worst - base
+        busy += [(a["node_id"], capture % period, w_end - capture), (a["node_id"], (a_end - answer) % period, answer)]
+    return out
+
+
+MAX_SAMPLES = 11
+
+
+def _send(t: float, need: float, busy: list[tuple[float, float]], period: float) -> float:
+    """When `need` s of frames queued at t are through, yielding to the busy spans (start, length)
+    (modulo period) of nodes that win arbitration."""
+    for _ in range(10_000):
+        if need <= 1e-12:
+            return t
+        inside = [length - (t - s) % period for s, length in busy if (t - s) % period < length - 1e-12]
+        if inside:
+            t += max(inside)
+            continue
+        gap = min(((s - t) % period or period for s, _l in busy), default=math.inf)
+        step = min(gap, need)
+        t += step
+        need -= step
+    return math.inf

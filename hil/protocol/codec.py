@@ -183,11 +183,13 @@ TWO_PI = 2.0 * math.pi
 
 
 def window_frames(codec: Codec, seq: int, end_sample: int, states: np.ndarray, u: np.ndarray,
-                  exact: bool) -> list[can.Message]:
+                  exact: bool, fd: bool = False, ack: tuple[int, int, int] | None = None) -> list[can.Message]:
     """Frames of one capture window: states (n+1, 5) [theta, w, ia, ib, integral], u (n,) volts.
 
     Wire mode: 60-bit quantised samples (ranges and resolutions in drive.dbc), values outside a
-    range clipped and flagged in the header. Exact mode: float64 CAN FD samples (emulator only).
+    range clipped and flagged in the header; with `fd`, in two Capture_FD frames, the first
+    carrying `ack` (seq, result, effect sample) when given. Exact mode: float64 CAN FD samples
+    (emulator only).
     """
     n1 = states.shape[0]
     volts = np.append(u, 0.0)
@@ -215,6 +217,8 @@ def window_frames(codec: Codec, seq: int, end_sample: int, states: np.ndarray, u
             if not inside[:, j].all():
                 clip |= _CLIP_BIT[name]
         values = np.clip(values, _LO, _HI)
+    if fd:
+        return _fd_window(codec, seq, end_sample, n1, values, clip, theta_end, states, ack)
     lay = _layouts()["Bench_Drive"]
     samples = [codec.message(lay, data) for data in _sample_rows().pack(np.arange(n1), values)]
     header = {"Drive_Mux": MUX_HEADER, "Clip_Flags": clip, "Window_Seq": seq & 0xFFFF, "N_Samples": n1,
@@ -223,6 +227,29 @@ def window_frames(codec: Codec, seq: int, end_sample: int, states: np.ndarray, u
            "Integral": float(states[-1, 4]),
            "Ia_Fine": _fine(float(states[-1, 2]), "Ia"), "Ib_Fine": _fine(float(states[-1, 3]), "Ib")}
     return [codec.encode("Bench_Drive", header), *samples, codec.encode("Bench_Drive", end)]
+
+
+FD_PART0_SAMPLES = 6    # Capture_FD: samples 0-5 in part 0, 6-10 in part 1
+_FD_NAMES = [[f"S{k}_{name}" for name in _SAMPLE_FIELDS] for k in range(MAX_CLASSIC_SAMPLES)]
+
+
+def _fd_window(codec: Codec, seq: int, end_sample: int, n1: int, values: np.ndarray, clip: int,
+               theta_end: float, states: np.ndarray, ack) -> list[can.Message]:
+    """The two Capture_FD frames of a wire window (values clipped to range already). Samples a
+    short window lacks are sent as zeros (N_Samples says how many count)."""
+    lay = _layouts()["Capture_FD"]
+    rows = np.zeros((MAX_CLASSIC_SAMPLES, 5))
+    rows[:n1] = values
+    part0 = {"Fd_Part": 0, "Fd_Clip_Flags": clip, "Fd_Window_Seq": seq & 0xFFFF, "Fd_N_Samples": n1,
+             "Fd_End_Sample": end_sample & 0xFFFFFFFF, "Fd_Ack_Count": int(ack is not None),
+             "Fd_Ack_Seq": ack[0] & 0xFFFF if ack else 0, "Fd_Ack_Result": ack[1] if ack else 0,
+             "Fd_Effect_Sample": ack[2] & 0xFFFFFFFF if ack else 0}
+    part1 = {"Fd_Part": 1, "Fd_End_Window_Seq": seq & 0xFFFF, "Fd_Theta_End": round(theta_end % TWO_PI, 4) % 6.5535,
+             "Fd_Integral": float(states[-1, 4]), "Fd_Ia_Fine": _fine(float(states[-1, 2]), "Ia"),
+             "Fd_Ib_Fine": _fine(float(states[-1, 3]), "Ib")}
+    for k in range(MAX_CLASSIC_SAMPLES):
+        (part0 if k < FD_PART0_SAMPLES else part1).update(zip(_FD_NAMES[k], rows[k].tolist(), strict=True))
+    return [codec.message(lay, lay.packer.encode(part0)), codec.message(lay, lay.packer.encode(part1))]
 
 
 _RANGES = {name: signal_range("Bench_Drive", name) for name in _SAMPLE_FIELDS}
@@ -307,6 +334,8 @@ class WindowAssembler:
             self._cur = {"seq": s["Window_Seq"], "end": int(s["End_Sample"]), "n1": n1, "clip": s["Clip_Flags"],
                          "rows": {}, "theta_end": None, "integral": None, "exact": False}
             return None
+        if f.name == "Capture_FD":
+            return self._feed_fd(f, key)
         c = self._cur
         if c is None:
             if self.last_seq is not None and (f.name == "Exact_Sample" or (
@@ -338,6 +367,44 @@ class WindowAssembler:
             return None
         return self._complete()
 
+    def _feed_fd(self, f: Frame, key) -> Window | None:
+        """A Capture_FD frame: part 0 opens a window (as a header with samples 0-5), part 1
+        (samples 6-10 and the end) completes the window of the same number."""
+        s = f.signals
+        if s["Fd_Part"] == 0:
+            self._recent = {key}
+            self._abandon()
+            if self.last_seq is not None:
+                self.lost_windows += (s["Fd_Window_Seq"] - self.last_seq - 1) & 0xFFFF
+            self.last_seq = s["Fd_Window_Seq"]
+            self._inferred = None
+            n1 = int(s["Fd_N_Samples"])
+            self._window_frames = 2
+            rows = {k: tuple(s[n] for n in _FD_NAMES[k]) for k in range(min(n1, FD_PART0_SAMPLES))}
+            self._cur = {"seq": s["Fd_Window_Seq"], "end": int(s["Fd_End_Sample"]), "n1": n1,
+                         "clip": s["Fd_Clip_Flags"], "rows": rows, "theta_end": None, "integral": None,
+                         "exact": False, "fd": True}
+            return None
+        c = self._cur
+        seq = s["Fd_End_Window_Seq"]
+        if c is None or c.get("fd") is not True or c["seq"] != seq:
+            if self.last_seq is not None:   # its first part was lost: that window is incomplete
+                self._abandon()
+                self.lost_windows += (seq - self.last_seq - 1) & 0xFFFF
+                self.lost_frames += 1
+                self.last_seq = seq
+                self._mark_incomplete(seq)
+            self._recent.add(key)
+            return None
+        self._recent.add(key)
+        for k in range(FD_PART0_SAMPLES, c["n1"]):
+            c["rows"][k] = tuple(s[n] for n in _FD_NAMES[k])
+        c["theta_end"], c["integral"] = s["Fd_Theta_End"], s["Fd_Integral"]
+        c["fine"] = (s["Fd_Ia_Fine"], s["Fd_Ib_Fine"])
+        rows = c["rows"]
+        c["rows"] = {k: (r[0], r[1], r[2], r[3], None, r[4]) for k, r in rows.items()}
+        return self._complete()
+
     def _complete(self) -> Window | None:
         c = self._cur
         n1 = c["n1"]
@@ -363,7 +430,7 @@ class WindowAssembler:
         if c is not None:
             expected = c["n1"] + (0 if c["exact"] else 1)
             got = len(c["rows"]) + (1 if c["theta_end"] is not None else 0)
-            self.lost_frames += max(expected - got, 1)
+            self.lost_frames += 1 if c.get("fd") else max(expected - got, 1)
             self._cur = None
             self._mark_incomplete(c["seq"])
 

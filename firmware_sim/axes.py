@@ -1,0 +1,269 @@
+"""Several drives on one bus in one emulator process: one clock, one bus, one loop.
+
+Each axis is a `Drive` with its own node id, plant, scenario, watchdog, fallback and counters.
+`AxisBus` hands each of them its share of the shared bus (the frames addressed to its node id);
+`run_axes` starts the axes the host starts, then advances every plant together on one
+simulated clock: in lockstep to each axis's next capture or effect sample in turn, waiting
+there for that axis's answer; in real time to the next event of any axis, paced to the wall
+clock. One axis is the same loop with a list of one.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections import deque
+
+import can
+import numpy as np
+
+from hil.protocol import codec as P
+
+log = logging.getLogger("firmware_sim")
+
+START_GRACE_S = 0.5   # after the first axis is started, how long the others have to be started too
+
+
+class SharedBus:
+    """The emulator's one bus, read for every axis: frames go to the inbox of the axis whose
+    node id they carry; frames of other nodes are counted and dropped."""
+
+    def __init__(self, bus: can.BusABC, nodes: list[int]):
+        self.bus = bus
+        self.inbox: dict[int, deque] = {n: deque() for n in nodes}
+        self.foreign = 0
+
+    def port(self, node: int) -> AxisBus:
+        return AxisBus(self, node)
+
+    def pump(self, timeout: float) -> None:
+        """Sort what the bus has (waiting up to timeout s for a first frame) into the inboxes."""
+        m = self.bus.recv(timeout)
+        while m is not None:
+            box = self.inbox.get(P.split_id(m.arbitration_id)[0])
+            if box is None:
+                self.foreign += 1
+            else:
+                box.append(m)
+            m = self.bus.recv(0.0)
+
+
+class AxisBus:
+    """One axis's view of the shared bus: what `Drive` calls a bus (send, recv)."""
+
+    def __init__(self, shared: SharedBus, node: int):
+        self.shared = shared
+        self.box = shared.inbox[node]
+
+    def send(self, m: can.Message, timeout: float | None = None) -> None:
+        self.shared.bus.send(m, timeout)
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        if not self.box:
+            self.shared.pump(timeout or 0.0)
+        return self.box.popleft() if self.box else None
+
+
+def wait_for_starts(drives: list, timeout_s: float) -> list:
+    """Heartbeat every idle axis until the host starts them (Set_Axis_State): all of them, or
+    those started within START_GRACE_S of the first. Returns the started axes ([] on timeout)."""
+    t_end = time.monotonic() + timeout_s
+    hb = drives[0].link["heartbeat_period_s"]
+    next_hb = time.monotonic()
+    first: float | None = None
+    while True:
+        started = [d for d in drives if d.state != P.IDLE]
+        now = time.monotonic()
+        if len(started) == len(drives) or (first is not None and now - first > START_GRACE_S):
+            break
+        if started and first is None:
+            first = now
+        if now > t_end:
+            return []
+        if now >= next_hb:
+            for d in drives:
+                if d.state == P.IDLE:
+                    d.send_heartbeat(encoder=False)   # idle: nothing moves, the heartbeat says so
+            next_hb = max(next_hb + hb, now)
+        wake = min(next_hb, t_end, first + START_GRACE_S if first is not None else t_end)
+        _wait(drives, max(0.0, wake - time.monotonic()))
+    for d in started:
+        d.last_host_step = 0
+        d.last_host_wall = time.monotonic()
+    idle = [d.codec.node for d in drives if d.state == P.IDLE]
+    if idle:
+        log.warning("axes %s were not started: running without them", idle)
+    return started
+
+
+def _wait(drives: list, timeout: float) -> None:
+    """Handle every axis's frames, waiting up to timeout (s) for the first one on the bus (a
+    frame, our own echo on udp_multicast included, ends the wait early)."""
+    if isinstance(drives[0].bus, AxisBus):
+        drives[0].bus.shared.pump(timeout)
+        for d in drives:
+            d.poll(0.0)
+    else:
+        drives[0].poll(timeout)
+
+
+def run_lockstep(drives: list) -> None:
+    """Every plant on one simulated clock, advanced to the next capture or effect sample of any
+    axis (ties: captures first, then by node id). At a capture the axis sends its window; at an
+    effect sample the clock waits for that axis's answer and applies its gains there."""
+    plans = {id(d): iter(d.schedule) for d in drives}
+    # (sample, 0 capture | 1 effect, node, drive, window seq)
+    events = []
+    for d in drives:
+        e = next(plans[id(d)], None)
+        if e is not None:
+            events.append((e[0], 0, d.codec.node, d, e))
+    while events:
+        events.sort(key=lambda e: (e[0], e[1], e[2]))
+        k, kind, _node, d, entry = events.pop(0)
+        for other in drives:
+            other._advance_with_periodic(k)
+        if kind == 0:
+            d.poll(0.0)
+            d.check_watchdog()
+            if d.state == P.CLOSED_LOOP:
+                d._metrics_due()
+                seq = d.send_window()
+                d.awaited = seq   # its answer may come while the clock runs on to the modelled arrival
+                events.append((entry[1], 1, d.codec.node, d, (entry[0], entry[1], seq)))
+                continue
+        else:
+            seq = entry[2]
+            if not d.fallback or not d.host_gone:   # (a host that is still there answers in fallback)
+                d._await_answer(seq)
+            if d.pending is not None:
+                d._apply_pending()
+                if d.runner.k - entry[0] > d.period_steps:
+                    d.counters["deadline_misses"] += 1
+        e = next(plans[id(d)], None)
+        if e is not None:
+            events.append((e[0], 0, d.codec.node, d, e))
+    end = max(d.runner.n_steps for d in drives)
+    for d in drives:
+        d._advance_with_periodic(end)
+
+
+def run_realtime(drives: list) -> dict:
+    """Pace the one simulated clock to the wall clock, never waiting for the host. Every plant
+    advances in one numba call per axis to the next event of any axis (a window to send, the
+    effect sample of an axis's oldest unanswered window, a periodic tick, an axis's end); the loop
+    sleeps until the wall clock reaches it and only then acts, so gains that arrive before their
+    effect sample's wall time act at that sample. While an answer is overdue it looks at the bus
+    every chunk_s, so that late gains act on arrival. Returns the loop's timing figures."""
+    link = drives[0].link
+    dt = drives[0].dt
+    chunk = max(1, round(link["chunk_s"] / dt))
+    tick = drives[0].tick_steps
+    at_instant = link["gains_take_effect"] == "at_instant"
+    plans = {}
+    for d in drives:
+        d._warm_window()
+        it = iter(d.schedule)
+        plans[id(d)] = [it, *next(it, (-1, -1))]
+    t0 = time.monotonic()
+    overruns = 0
+    lag_s = 0.0
+    lags = []    # per event: how far the wall clock had passed its simulated time (s)
+    k = 0
+    while True:
+        live = [d for d in drives if not d.runner.done]
+        if not live:
+            break
+        target = (k // tick + 1) * tick
+        for d in live:
+            d.poll(0.0)
+            d.check_watchdog()
+            r = d.runner
+            k_next = plans[id(d)][1]
+            target = min(target, k_next if k_next >= 0 else r.n_steps, r.n_steps)
+            if d.pending is not None and d.hold_until is not None:
+                target = min(target, max(d.hold_until, r.k))
+            elif d.unanswered and not d.fallback:
+                k_due = d.unanswered[0][1]
+                target = min(target, k_due if k_due > r.k else r.k + chunk)
+        for d in live:
+            d.runner.advance_to(target)
+        k = target
+        delay = t0 + k * dt - time.monotonic()
+        lags.append(max(0.0, -delay))
+        if delay > 0:
+            time.sleep(delay)
+        elif delay < -link["chunk_s"]:
+            # late: shift the schedule instead of sprinting to catch up, so that simulated
+            # samples keep standing for wall time (a host answer is never "late" by our lag)
+            overruns += 1
+            lag_s -= delay
+            t0 -= delay
+        for d in live:
+            d.lag_s = lag_s
+            d._periodic_duties()
+            r = d.runner
+            if d.pending is not None and d.hold_until is not None and r.k >= d.hold_until:
+                d._apply_pending()      # held for its effect sample
+            plan = plans[id(d)]
+            if r.k == plan[1]:
+                if d.state == P.CLOSED_LOOP:
+                    d._metrics_due()
+                    seq = d.send_window()
+                    d.unanswered.append((seq, plan[2] if at_instant else r.k))
+                plan[1:] = next(plan[0], (-1, -1))
+    lag_ms = np.array(lags or [0.0]) * 1e3
+    figures = {"lag_ms": {"p50": round(float(np.percentile(lag_ms, 50)), 3),
+                          "p99": round(float(np.percentile(lag_ms, 99)), 3),
+                          "max": round(float(lag_ms.max()), 3)},
+               "overruns": overruns, "behind_ms": round(lag_s * 1e3, 3)}
+    for d in drives:
+        d.realtime = figures
+        d.counters["overruns"] = overruns
+        d.counters["max_lag_ms"] = figures["lag_ms"]["max"]
+    return figures
+
+
+def run_axes(drives: list, start_timeout_s: float = 30.0) -> dict:
+    """Wait for the host to start the axes, run their scenarios together, report each end.
+    Returns {"axes": [each Drive.summary], "started", "cpu_s", "cpu_pct", "wall_s", "realtime"}."""
+    t0 = time.perf_counter()
+    started = wait_for_starts(drives, start_timeout_s)
+    if not started:
+        log.error("no start command within %.1f s", start_timeout_s)
+        wall = time.perf_counter() - t0
+        return {"started": False, "axes": [d.summary(wall, started=False) for d in drives], "cpu_s": 0.0,
+                "cpu_pct": None, "wall_s": wall, "realtime": None}
+    cpu0, wall0 = time.thread_time(), time.perf_counter()
+    d0 = started[0]
+    log.info("start: %s mode, axes %s, %d samples, answer latency %s samples, gains take effect %s",
+             "lockstep" if d0.lockstep else "real-time", [d.codec.node for d in started], d0.runner.n_steps,
+             [d.latency_steps for d in started], d0.link["gains_take_effect"])
+    figures = None
+    if d0.state == P.OPEN_LOOP:
+        if len(started) > 1:
+            log.error("open-loop capture runs one axis at a time: axis %d only", d0.codec.node)
+        d0._run_open_loop_capture()
+    elif d0.lockstep:
+        run_lockstep(started)
+    else:
+        figures = run_realtime(started)
+    cpu = time.thread_time() - cpu0
+    wall = time.perf_counter() - wall0
+    for d in started:
+        d.cpu_s, d.run_wall_s = cpu, wall   # (the loop's, shared by its axes)
+        d.state = P.IDLE
+        d.done = True
+        d.flush_acks()
+        d.send_metrics()
+    for _ in range(3):
+        for d in started:
+            d.send_heartbeat()
+        for d in started:
+            d.poll(0.01 / len(started))
+    total = time.perf_counter() - t0
+    out = {"started": True, "axes": [d.summary(total, started=d in started) for d in drives],
+           "cpu_s": round(cpu, 4), "cpu_pct": round(100.0 * cpu / wall, 1) if wall else None,
+           "wall_s": total, "realtime": figures}
+    log.info("done: %s", out)
+    return out

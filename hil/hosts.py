@@ -1,0 +1,159 @@
+"""The host for several axes on one bus: one tuner per node, each answering its own windows.
+
+`Hosts` keeps one `hil.bench.Host` per configured axis on the shared bus and sorts the bus's
+frames to them by node id. A node that never answers, or falls silent, is reported by id
+while the others carry on; when every node is silent, the run stops naming them.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+
+import can
+
+from hil.bench import Host, NotABenchDrive
+from hil.config import axis_view
+from hil.link import DriveLost
+from hil.protocol import codec as P
+from hil.simulate import cycle_stats
+
+log = logging.getLogger("hil.bench")
+
+AXIS_KEYS = ("ise", "cycles", "windows", "deadline_misses", "late_effects", "unacked", "refused", "clipped_windows",
+             "incomplete_windows", "frames", "bus_load_pct", "done", "clear_errors_sent", "start_retries")
+SUMMED = ("cycles", "windows", "deadline_misses", "late_effects", "unacked", "refused", "clipped_windows",
+          "incomplete_windows", "clear_errors_sent", "start_retries")
+
+
+class Hosts:
+    """One Host per axis of a bench config (bench["axes"]), on one bus."""
+
+    def __init__(self, bench: dict, bus: can.BusABC, recorder=None):
+        self.bench = bench
+        self.bus = bus
+        self.hosts: dict[int, Host] = {a["node_id"]: Host(axis_view(bench, a["node_id"]), bus, recorder=recorder)
+                                       for a in bench["axes"]}
+        self.lost: dict[int, str] = {}     # node -> why it left the run (no heartbeat, silent, no windows)
+        self.foreign = 0                   # frames of nodes no axis of ours has
+        self.t_start: float | None = None
+
+    @property
+    def nodes(self) -> list[int]:
+        return list(self.hosts)
+
+    def attach(self) -> None:
+        """Wait for every node's heartbeat (link.attach_timeout_s); nodes that stay silent are
+        reported and left out; DriveLost when none answers."""
+        timeout = self.bench["link"]["attach_timeout_s"]
+        t_end = time.monotonic() + timeout
+        waiting = set(self.hosts)
+        while waiting and time.monotonic() < t_end:
+            m = self.bus.recv(max(0.0, min(0.05, t_end - time.monotonic())))
+            h = self._host_of(m)
+            if h is not None:
+                f = h.link.accept(m)
+                if f is not None and f.name == "Heartbeat":
+                    waiting.discard(f.node)
+        if waiting == set(self.hosts):
+            raise DriveLost(f"no drive heartbeat from node(s) {_ids(waiting)} on {self.bench['bus']} "
+                            f"within {timeout} s")
+        for node in sorted(waiting):
+            self._drop(node, f"no heartbeat within {timeout} s")
+
+    def start(self) -> None:
+        for h in self.hosts.values():
+            h.start()
+        self.t_start = time.perf_counter()
+
+    def _host_of(self, m: can.Message | None) -> Host | None:
+        if m is None:
+            return None
+        h = self.hosts.get(P.split_id(m.arbitration_id)[0])
+        if h is None:
+            self.foreign += 1
+        return h
+
+    def _drop(self, node: int, why: str) -> None:
+        if len(self.hosts) > len(self.lost) + 1:
+            log.error("node %d: %s; the other axes carry on", node, why)
+        self.lost[node] = why
+        self.hosts[node].link.stop_heartbeat()
+
+    def run(self, stop: threading.Event | None = None, require_windows_s: float | None = None) -> None:
+        """Serve every axis until its scenario ends (or `stop` is set). A node that falls silent
+        is reported and left; DriveLost when all are silent, NotABenchDrive when no node sends
+        capture windows (with require_windows_s)."""
+        drive_timeout = self.bench["link"]["drive_timeout_s"]
+        t_attach = time.monotonic()
+        live = {n: h for n, h in self.hosts.items() if n not in self.lost}
+        try:
+            while live and not (stop is not None and stop.is_set()):
+                m = self.bus.recv(0.05)
+                h = self._host_of(m)
+                if h is not None and h in live.values():
+                    f = h.link.accept(m)
+                    if f is not None and h._on_frame(f):
+                        live.pop(f.node)
+                now = time.monotonic()
+                for node, h in list(live.items()):
+                    if now - h.link.last_rx_wall > drive_timeout:
+                        live.pop(node)
+                        if h._scenario_over():
+                            log.warning("node %d fell silent after the last window of its scenario: its end-of-run "
+                                        "heartbeats were lost; its run is over", node)
+                            h.result.done = True
+                        else:
+                            self._drop(node, f"silent for more than {drive_timeout} s (stopped or crashed?)")
+                    elif require_windows_s and h._windows_seen() == 0 and now - t_attach > require_windows_s:
+                        live.pop(node)
+                        self._drop(node, f"answers heartbeats but sent no capture window in {require_windows_s:.2f} s: "
+                                         "it does not speak the hil-bench extensions (a stock ODrive?)")
+        finally:
+            for h in self.hosts.values():
+                h.link.stop_heartbeat()
+        if len(self.lost) == len(self.hosts):
+            if all("capture window" in why for why in self.lost.values()):
+                raise NotABenchDrive(f"node(s) {_ids(self.lost)}: " + next(iter(self.lost.values()))
+                                     + "; not tuning on missing data")
+            raise DriveLost(f"drive(s) at node(s) {_ids(self.lost)} silent: "
+                            + "; ".join(f"node {n}: {why}" for n, why in sorted(self.lost.items())))
+
+    def summary(self) -> dict:
+        """One axis: its Host.summary (and `axes`, its entry). Several: the totals, `axes` (one
+        entry per node) and `lost_nodes`."""
+        per = {node: h.summary() for node, h in self.hosts.items()}
+        axes = [{"node_id": node, **{k: s[k] for k in AXIS_KEYS},
+                 **({"lost": self.lost[node]} if node in self.lost else {})} for node, s in per.items()]
+        if len(self.bench["axes"]) == 1 and per:
+            return {**next(iter(per.values())), "axes": axes}
+        ss = list(per.values())
+        wall = time.perf_counter() - self.t_start if self.t_start else 0.0
+        cpu = sum(s["host"]["cpu_s"] for s in ss[:1])    # (one process: every Host measures the same CPU)
+        sim_s = max((s["sim_s"] for s in ss), default=0.0)
+        busy = sum(h.link.busy_s for h in self.hosts.values())   # (each link counts its own node's frames)
+        out = {
+            "ise": sum(s["ise"] for s in ss if s["ise"] is not None) if ss else None,   # of every axis
+            "wall_s": wall, "sim_s": sim_s,
+            **{k: sum(s[k] for s in ss) for k in SUMMED},
+            "frames": {k: sum(s["frames"][k] for s in ss) for k in ("tx", "rx", "rejected", "lost")},
+            "bus_load_pct": 100.0 * busy / sim_s if sim_s else 0.0,
+            "cycle_us": cycle_stats([c.total_us for h in self.hosts.values() for c in h.result.cycles]),
+            "time_mode": self.bench["time_mode"], "quantization": self.bench["link"]["quantization"],
+            "frames_kind": self.bench["link"]["frames"],
+            "done": bool(ss) and all(s["done"] for s in ss) and not self.lost,
+            "cpu_steal_ms": ss[0]["cpu_steal_ms"] if ss else None,
+            "host": {"cpu_s": round(cpu, 4), "cpu_pct": round(100.0 * cpu / wall, 1) if wall else None},
+            "foreign_frames": self.foreign,
+            "axes": axes,
+            "lost_nodes": {str(n): why for n, why in sorted(self.lost.items())},
+        }
+        faults = [s["faults"] for s in ss if "faults" in s]
+        if faults:
+            out["faults"] = faults[0]   # (one fault layer for the bus)
+        return out
+
+
+def _ids(nodes) -> str:
+    return ", ".join(str(n) for n in sorted(nodes))
