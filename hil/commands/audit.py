@@ -1,10 +1,15 @@
 """Check a run record with nothing but the record (see hil/record/audit.py for the checks).
 
     hil audit LOG.mcap --json
+    hil audit LOG.mcap --node 2         # one axis of a record of several
 
 Prints ok, frames, gaps, unacked, deadline_misses, truncated and the problems found, each with
 its place in the record; a finding repeated (the same kind for the same message) is printed once
-with its count, problem_count counts them all. Exit 0 when ok, 1 when a check failed or the file is truncated.
+with its count, problem_count counts them all. A record of several axes: one status line per
+node (its frames, cycles, unacked, deadline misses and problems), then the total's (with the
+bus's own findings, such as gaps in the recorder's counters); the JSON's `axes` holds one entry
+per node. --node N: that node's entry alone. Exit 0 when ok, 1 when a check failed or the file
+is truncated, 2 for a node the record has not (one line naming it).
 """
 
 from __future__ import annotations
@@ -13,12 +18,22 @@ import argparse
 
 from hil.commands.common import emit
 
-HELP = "check a run record: counters, acknowledgements, deadlines, bounds, recomputed metrics"
+HELP = "check a run record: counters, acknowledgements, deadlines, bounds, recomputed metrics (per axis)"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("log", metavar="LOG.mcap")
+    p.add_argument("--node", type=int, metavar="N", help="audit one axis (node id) of a record of several")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def _status(out: dict, truncated: bool) -> str:
+    return "ok" if out["ok"] else ("truncated" if truncated and not out["problem_count"] else "FAILED")
+
+
+def _node_line(log: str, a: dict, truncated: bool) -> str:
+    return (f"{log} node {a['node']}: {_status(a, truncated)}: {a['frames']} frames, {a['cycles']} cycles, "
+            f"{a['unacked']} unacked, {a['deadline_misses']} deadline misses, {a['problem_count']} problems")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -26,9 +41,24 @@ def run(args: argparse.Namespace) -> int:
     from hil.record.reader import read_log
 
     out = audit(read_log(args.log))
-    status = "ok" if out["ok"] else ("truncated" if out["truncated"] and not out["problem_count"] else "FAILED")
-    lines = [f"{args.log}: {status}: {out['frames']} frames, {out['gaps']} gaps, {out['unacked']} unacked, "
-             f"{out['deadline_misses']} deadline misses, {out['problem_count']} problems",
-             *(f"  - {p}" for p in out["problems"])]   # (a finding repeated: once, with its count)
+    truncated = out["truncated"]
+    if args.node is not None:
+        entry = next((a for a in out["axes"] if a["node"] == args.node), None)
+        if entry is None:
+            raise ValueError(f"{args.log}: --node {args.node}: no such axis in the record (its nodes: "
+                             f"{', '.join(str(a['node']) for a in out['axes']) or 'none'})")
+        entry = {**entry, "truncated": truncated}
+        emit(entry, args.json, [_node_line(args.log, entry, truncated), *(f"  - {p}" for p in entry["problems"])])
+        return 0 if entry["ok"] else 1
+    total = (f"{out['frames']} frames, {out['gaps']} gaps, {out['unacked']} unacked, "
+             f"{out['deadline_misses']} deadline misses, {out['problem_count']} problems")
+    if len(out["axes"]) > 1:
+        lines = []
+        for a in out["axes"]:
+            lines += [_node_line(args.log, a, truncated), *(f"  - {p}" for p in a["problems"])]
+        lines += [f"{args.log} total: {_status(out, truncated)}: {total}", *(f"  - {p}" for p in out["bus_problems"])]
+    else:   # one axis: as before there were several
+        lines = [f"{args.log}: {_status(out, truncated)}: {total}",
+                 *(f"  - {p}" for p in out["problems"])]   # (a finding repeated: once, with its count)
     emit(out, args.json, lines)
     return 0 if out["ok"] else 1

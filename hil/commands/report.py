@@ -6,6 +6,11 @@ speed.png (speed and reference, error inset), control.png (control action), phas
 (Vab, Vbc, Vca over 50 ms from 0, 1 and 2 s; in-process records), gains.png, parameters.png
 (identified Theta against the true one), latency.png (tuning-cycle time against the 5 ms
 budget), bus_load.png (bench records), and summary.md.
+
+A record of several axes (a bench config with `axes`): each axis's plots as NAME_node<N>.png
+(speed_node1.png, gains_node1.png, ...), titled with the node id and its scenario, one
+bus_load.png for the whole bus, and in summary.md a table of every axis (ISE, ISE after
+start-up, cycles, deadline misses, late effects, lost frames) and their sums.
 """
 
 from __future__ import annotations
@@ -14,7 +19,7 @@ import argparse
 
 from hil.commands.common import emit
 
-HELP = "plot a run record (speed, control, phase voltages, gains, parameters, latency, bus load)"
+HELP = "plot a run record (speed, control, phase voltages, gains, parameters, latency, bus load; per axis)"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

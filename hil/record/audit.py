@@ -1,7 +1,9 @@
 """Check a run record with nothing but the record.
 
 - frame counters contiguous in each direction (a deleted frame leaves a gap);
-- every Set_Vel_Gains (or Exact_Gains) acknowledged by a Gains_Ack of its sequence number;
+- every Set_Vel_Gains (or Exact_Gains, or on CAN FD an Answer_FD with new gains: kp, ki and number
+  Ans_Kp, Ans_Ki, Ans_Gains_Seq) acknowledged by a Gains_Ack of its sequence number, or by the
+  acknowledgement a Capture_FD part 0 carries (Fd_Ack_Seq);
 - deadlines: each set of gains took effect within one tuning period of its window;
 - no gains outside the drive's bounds were applied;
 - each gains frame carries what the tuner decided (an altered payload differs);
@@ -16,6 +18,14 @@ Frames are decoded by id whatever their recorded direction and whichever sender 
 their message (a passive log, such as python-can's can.Logger writes, has no meaningful direction);
 a record without config decodes each frame as its own node's (P.split_id). A finding repeated
 many times (the same kind for the same DBC message) is reported once with its count.
+
+A record of several axes on one bus (a bench config with `axes`) is audited per node: gains
+frames are matched to the tuner cycles of their own node by (node, gains seq) (each cycle names
+its node; one without, from before several axes, is the config's node_id's), and each node's
+recomputed metrics (cycles, deadline misses, tx and rx frames, the drive's last ISE) are checked
+against its entry in the summary's `axes`. The result's `axes` holds one entry per node (its own
+findings and ok); the totals hold every finding, the bus's too (gaps in the recorder's counters,
+which belong to no node).
 """
 
 from __future__ import annotations
@@ -42,13 +52,13 @@ def f32(x: float) -> float:
 
 
 class _Decoder:
-    """Decodes a record's frames by their id. A record with a config holds one node's frames
-    (others' are skipped); one without (a passive log, python-can's can.Logger) decodes each frame
+    """Decodes a record's frames by their id. A record with a config holds its axes' frames
+    (other nodes' are skipped); one without (a passive log, python-can's can.Logger) decodes each frame
     as its own node's (P.split_id), whichever sender the DBC gives its message (a passive log's
     frames carry no meaningful direction)."""
 
-    def __init__(self, node_id: int | None):
-        self.node = node_id
+    def __init__(self, nodes: set[int] | None):
+        self.nodes = nodes
         self._codecs: dict[int, P.Codec] = {}
 
     def codec(self, node: int) -> P.Codec:
@@ -63,7 +73,7 @@ class _Decoder:
         as the DBC message of that id, as cantools reads it, and named for a finding. Raises
         ProtocolError."""
         node, _cmd = P.split_id(m.arbitration_id)
-        if self.node is not None and node != self.node:
+        if self.nodes is not None and node not in self.nodes:
             return None, None
         codec = self.codec(node)
         try:
@@ -81,28 +91,51 @@ class _Decoder:
             return f, f.name
 
 
+ALL = object()   # _Findings.folded: every node's findings and the bus's
+
+
 class _Findings:
-    """The problems found, each with its kind: (what, DBC message or place) when it can repeat."""
+    """The problems found, each with its kind ((what, DBC message or place) when it can repeat)
+    and the node it belongs to (None: the bus's, such as a gap in the recorder's counters)."""
 
     def __init__(self):
-        self.items: list[tuple[tuple, str]] = []
+        self.items: list[tuple[tuple, str, int | None]] = []
 
-    def add(self, kind: tuple, text: str) -> None:
-        self.items.append((kind, text))
+    def add(self, kind: tuple, text: str, node: int | None = None) -> None:
+        self.items.append((kind, text, node))
 
     def __len__(self) -> int:
         return len(self.items)
 
-    def folded(self) -> list[str]:
-        """Each kind of finding once, in the order first found: alone as it is, repeated as its
-        first instance and a count."""
+    def count(self, node: int) -> int:
+        return sum(1 for _k, _t, n in self.items if n == node)
+
+    def folded(self, node=ALL) -> list[str]:
+        """Each kind of finding of each node once, in the order first found: alone as it is,
+        repeated as its first instance and a count; node: only that node's (None: the bus's)."""
         kinds: dict[tuple, list[str]] = {}
-        for kind, text in self.items:
-            kinds.setdefault(kind, []).append(text)
+        for kind, text, n in self.items:
+            if node is ALL or n == node:
+                kinds.setdefault((n, *kind), []).append(text)
         return [v[0] if len(v) == 1 else f"{v[0]} (and {len(v) - 1} more like it)" for v in kinds.values()]
 
 
+def _nodes_of(cfg: dict) -> list[int] | None:
+    """The record's axes (node ids, in the config's order): a bench config's `axes`, its node_id
+    (records from before several axes; a simulate record's run: node 0), or None without config."""
+    if not cfg:
+        return None
+    if cfg.get("axes"):
+        return [a["node_id"] for a in cfg["axes"]]
+    return [cfg.get("node_id", 0)]
+
+
 def audit(log: Log) -> dict:
+    """The audit of a record: the totals (ok, frames, gaps, unacked, ..., problems) and `axes`,
+    one entry per node with what is that node's (its frames, gains, acknowledgements, cycles and
+    findings; gaps in the recorder's counters and findings of frames no axis owns are the bus's,
+    in the totals only). A record of several axes also checks each node's recomputed metrics
+    against its entry in the summary's `axes`."""
     cfg = log.first("/config") or {}
     summary = log.first("/summary") or {}
     frames = log.topic("/can/frames")
@@ -114,9 +147,13 @@ def audit(log: Log) -> dict:
     period_steps = round(tuner.get("period_s", 5e-3) / dt)
     limits = cfg.get("drive", {"kp": tuner.get("prediction", {}).get("kp", [0, 1e9]),
                                "ki": tuner.get("prediction", {}).get("ki", [0, 1e9])})
-    node_id = cfg.get("node_id", 0) if cfg else None    # no config: each frame's own node
-    decoder = _Decoder(node_id)
-    bitrate = cfg.get("link", {}).get("bitrate", 1e6)
+    nodes = _nodes_of(cfg)      # None (no config): each frame's own node
+    node_id = nodes[0] if nodes else None    # the node of cycles that name none
+    decoder = _Decoder(None if nodes is None else set(nodes))
+    link = cfg.get("link", {})
+    bitrate = link.get("bitrate", 1e6)
+    data_bitrate = link.get("data_bitrate")
+    exact_fd = link.get("quantization") == "exact"    # Answer_FD carries float64 gains, else float32 values
 
     faults = log.topic("/faults")
     hit = {(e["id"], e["data"]) for e in faults}          # frames a fault touched, as sent
@@ -125,20 +162,24 @@ def audit(log: Log) -> dict:
         if e["direction"] == "drive_to_host":
             try:
                 f, _ = decoder.decode(can.Message(arbitration_id=e["id"], data=bytes.fromhex(e["data"]),
-                                                  is_extended_id=e["id"] > 0x7FF))
+                                                  is_extended_id=e["id"] > 0x7FF, check=False))
             except P.ProtocolError:
                 continue
-            if f is not None and f.name == "Bench_Drive" and f.signals.get("Drive_Mux") == P.MUX_ACK:
-                acks_hit.add((f.node, int(f.signals["Ack_Seq"])))
+            ack = _ack_of(f)
+            if ack is not None:
+                acks_hit.add((f.node, ack[0]))
     pair_frames: dict[tuple, list] = {}   # (node, gains seq) -> (id, data hex) of its Gains_Seq and gains frame
     gaps = []
     expected = {"tx": 0, "rx": 0}
+    per_node_frames: Counter = Counter()     # (node, direction) -> frames
     busy = 0.0
     armed: dict[int, tuple] = {}     # node -> (gains seq, (id, data hex)) of its last Gains_Seq
     next_seq: dict[int, int] = {}    # node -> the number of its next unnumbered gains
     sets: dict[tuple, tuple] = {}    # (node, gains seq) -> (kp, ki, frame counter, exact, message)
     acks: dict[tuple, tuple] = {}    # (node, gains seq) -> (result, effect sample)
-    last_ise = None
+    last_ise: float | None = None    # the last Metrics or Exact_Metrics of any node
+    last_wire_ise: float | None = None   # the last Metrics (float32 ISE) of any node
+    node_ise: dict[int, dict] = {}   # node -> {"wire": last Metrics ISE, "exact": last Exact_Metrics ISE}
     for rec in frames:
         d = rec.get("direction") or "rx"    # (a record without directions: one stream)
         counter = rec.get("counter")
@@ -150,21 +191,26 @@ def audit(log: Log) -> dict:
                                          f"t={rec['timestamp']:.6f})")
             expected[d] = counter + 1
         m = _msg(rec)
-        busy += frame_time_s(len(m.data), bitrate, extended=m.is_extended_id, fd=m.is_fd)
+        frame_node = P.split_id(m.arbitration_id)[0]
+        owned = nodes is None or frame_node in nodes
+        if owned:
+            per_node_frames[frame_node, d] += 1
+        busy += frame_time_s(len(m.data), bitrate, extended=m.is_extended_id, fd=m.is_fd, data_bitrate=data_bitrate)
         try:
             f, wrong_format = decoder.decode(m)
         except P.ProtocolError as e:
             problems.add(("decode", e.code, m.is_extended_id, P.split_id(m.arbitration_id)[1]),
-                         f"{d} frame {counter}: {e}")
+                         f"{d} frame {counter}: {e}", frame_node if owned else None)
             continue
         if f is None:
             continue
+        node = f.node
         if wrong_format:
             problems.add(("29-bit id", f.name), f"{d} frame {counter}: {f.name} (id 0x{m.arbitration_id:X}) came "
-                                                f"with a 29-bit id; the DBC's is an 11-bit frame (a drive ignores it)")
+                                                f"with a 29-bit id; the DBC's is an 11-bit frame (a drive ignores it)",
+                         node)
             continue
         s = f.signals
-        node = f.node
         if f.name == "Bench_Host" and s.get("Host_Mux") == P.HOST_GAINS_SEQ:
             armed[node] = (int(s["Gains_Seq"]), (m.arbitration_id, bytes(m.data).hex()))
         elif f.name in ("Set_Vel_Gains", "Exact_Gains"):
@@ -176,48 +222,74 @@ def audit(log: Log) -> dict:
             exact = f.name == "Exact_Gains"
             sets[node, seq] = (s["X_Kp" if exact else "Vel_Gain"], s["X_Ki" if exact else "Vel_Integrator_Gain"],
                                counter, exact, f.name)
-        elif f.name == "Bench_Drive" and s.get("Drive_Mux") == P.MUX_ACK:
-            acks[node, int(s["Ack_Seq"])] = (int(s["Ack_Result"]), int(s["Effect_Sample"]))
+        elif f.name == "Answer_FD":
+            if int(s["Ans_Keep_Gains"]) == 1:   # no new gains: its number and gains mean nothing
+                continue
+            seq = int(s["Ans_Gains_Seq"])
+            pair_frames[node, seq] = [(m.arbitration_id, bytes(m.data).hex())]
+            next_seq[node] = (seq + 1) & 0xFFFF
+            sets[node, seq] = (s["Ans_Kp"], s["Ans_Ki"], counter, exact_fd, f.name)
         elif f.name == "Bench_Drive" and s.get("Drive_Mux") == P.MUX_METRICS:
-            last_ise = float(s["ISE"])
+            last_ise = last_wire_ise = float(s["ISE"])
+            node_ise.setdefault(node, {})["wire"] = last_ise
         elif f.name == "Exact_Metrics":
             last_ise = float(s["X_ISE"])
+            node_ise.setdefault(node, {})["exact"] = last_ise
+        else:
+            ack = _ack_of(f)    # a Gains_Ack, or the one a Capture_FD part 0 carries
+            if ack is not None:
+                acks[node, ack[0]] = ack[1:]
 
-    several = len({node for node, _seq in sets} | {node for node, _seq in acks}) > 1
+    seen = sorted({node for node, _d in per_node_frames} | {key[0] for key in sets} | {key[0] for key in acks})
+    axes_nodes = nodes if nodes is not None else seen
+    several = len(set(axes_nodes) | set(seen)) > 1
+
+    def of(node: int) -> str:
+        return f" of node {node}" if several else ""
 
     def gains(key: tuple) -> str:
-        return f"gains seq {key[1]}" + (f" of node {key[0]}" if several else "")
+        return f"gains seq {key[1]}{of(key[0])}"
 
     unacked = sorted(key for key in sets if key not in acks)
     injected = [key for key in unacked if key in acks_hit or any(p in hit for p in pair_frames.get(key, ()))]
     for key in unacked:
         if key not in injected:
-            problems.add(("unacked", sets[key][4]), f"{gains(key)} (tx frame {sets[key][2]}) never acknowledged")
-    window_step = {(node_id, c["gains_seq"]): c["step"] for c in cycles if c.get("gains_seq") is not None}
-    misses = 0
+            problems.add(("unacked", sets[key][4]), f"{gains(key)} (tx frame {sets[key][2]}) never acknowledged",
+                         key[0])
+
+    def cycle_node(c: dict) -> int | None:
+        n = c.get("node")
+        return node_id if n is None else n
+
+    window_step = {(cycle_node(c), c["gains_seq"]): c["step"] for c in cycles if c.get("gains_seq") is not None}
+    missed: Counter = Counter()          # node -> deadline misses
     out_of_bounds = []
     for key, (result, effect) in acks.items():
         if key in window_step and result == 0 and effect - window_step[key] > period_steps:
-            misses += 1
+            missed[key[0]] += 1
         if result == 0 and key in sets:
             kp, ki, counter, _exact, name = sets[key]
             (klo, khi), (ilo, ihi) = limits["kp"], limits["ki"]
             if not (klo <= kp <= khi and ilo <= ki <= ihi):
                 out_of_bounds.append(key)
                 problems.add(("out of bounds", name),
-                             f"{gains(key)} (tx frame {counter}) applied outside bounds: kp={kp} ki={ki}")
-    misses += sum(1 for key in unacked if key in window_step)
+                             f"{gains(key)} (tx frame {counter}) applied outside bounds: kp={kp} ki={ki}", key[0])
+    for key in unacked:
+        if key in window_step:
+            missed[key[0]] += 1
+    misses = sum(missed.values())
     for c in cycles:
-        key = (node_id, c.get("gains_seq"))
+        key = (cycle_node(c), c.get("gains_seq"))
         if key[1] is None or key not in sets:
             if frames and key[1] is not None:
-                problems.add(("never sent",), f"cycle at step {c['step']}: gains seq {key[1]} was never sent")
+                problems.add(("never sent",), f"cycle{of(key[0])} at step {c['step']}: gains seq {key[1]} was never "
+                                              f"sent", key[0])
             continue
         kp, ki, counter, exact, name = sets[key]
         wire = tuple(c["gains"]) if exact else (f32(c["gains"][0]), f32(c["gains"][1]))
         if (kp, ki) != wire:
-            problems.add(("altered", name), f"tx frame {counter} carries kp={kp} ki={ki}, but the tuner decided "
-                                            f"{c['gains']} at step {c['step']}")
+            problems.add(("altered", name), f"tx frame {counter}{of(key[0])} carries kp={kp} ki={ki}, but the tuner "
+                                            f"decided {c['gains']} at step {c['step']}", key[0])
         if not frames:
             break
     if not frames:   # an in-process record: the gains themselves must lie in the tuner's bounds
@@ -225,7 +297,9 @@ def audit(log: Log) -> dict:
             kp, ki = c["gains"]
             (klo, khi), (ilo, ihi) = limits["kp"], limits["ki"]
             if not (klo <= kp <= khi and ilo <= ki <= ihi):
-                problems.add(("cycle out of bounds",), f"cycle at step {c['step']}: gains {c['gains']} outside bounds")
+                problems.add(("cycle out of bounds",), f"cycle at step {c['step']}: gains {c['gains']} outside bounds",
+                             cycle_node(c))
+    node_cycles = Counter(cycle_node(c) for c in cycles)
 
     recomputed = {"cycles": len(cycles), "deadline_misses": misses, "tx": expected["tx"], "rx": expected["rx"]}
     if summary:
@@ -240,12 +314,53 @@ def audit(log: Log) -> dict:
                 if summary["frames"][d] != expected[d]:
                     problems.add(("summary", d),
                                  f"summary says {summary['frames'][d]} {d} frames, the record holds {expected[d]}")
-        if last_ise is not None and summary.get("ise_wire_f32") is not None and summary["ise_wire_f32"] != last_ise:
+        # (the wire Metrics' ISE: with quantisation off the drive also sends Exact_Metrics, float64)
+        wire_ise = last_wire_ise if last_wire_ise is not None else last_ise
+        if wire_ise is not None and summary.get("ise_wire_f32") is not None and summary["ise_wire_f32"] != wire_ise:
             problems.add(("summary", "ise"),
-                         f"summary ISE {summary['ise_wire_f32']} differs from the drive's last Metrics {last_ise}")
+                         f"summary ISE {summary['ise_wire_f32']} differs from the drive's last Metrics {wire_ise}")
+
+    def node_recomputed(n: int) -> dict:
+        ise = node_ise.get(n, {})
+        return {"cycles": node_cycles.get(n, 0), "deadline_misses": missed.get(n, 0),
+                "tx": per_node_frames.get((n, "tx"), 0), "rx": per_node_frames.get((n, "rx"), 0),
+                "ise_from_metrics": ise.get("exact", ise.get("wire"))}
+
+    summary_axes = summary.get("axes") or []
+    if len(summary_axes) > 1:   # (one axis: its entry is the totals, checked above)
+        for entry in summary_axes:
+            n = entry.get("node_id")
+            mine = node_recomputed(n)
+            checks = [("cycles", entry.get("cycles"), mine["cycles"], "cycles")]
+            if frames:
+                checks.append(("deadline_misses", entry.get("deadline_misses"), mine["deadline_misses"],
+                               "deadline misses"))
+                checks += [(d, (entry.get("frames") or {}).get(d), mine[d], f"{d} frames") for d in ("tx", "rx")]
+            if mine["ise_from_metrics"] is not None:
+                checks.append(("ise", entry.get("ise"), mine["ise_from_metrics"], "ISE (the drive's last Metrics)"))
+            for what, said, found, words in checks:
+                if said is not None and said != found:
+                    problems.add(("summary", what), f"summary says node {n} has {said} {words}, the record "
+                                                    f"holds {found}", n)
     sim_s = summary.get("sim_s") or 0.0
     recomputed["bus_load_pct"] = 100.0 * busy / sim_s if sim_s and frames else None
     recomputed["ise_from_metrics"] = last_ise
+    axes = []
+    for n in axes_nodes:
+        mine = [key for key in unacked if key[0] == n]
+        axes.append({
+            "node": n,
+            "ok": not problems.count(n) and not log.truncated,
+            "frames": per_node_frames.get((n, "tx"), 0) + per_node_frames.get((n, "rx"), 0),
+            "cycles": node_cycles.get(n, 0),
+            "unacked": len(mine),
+            "deadline_misses": missed.get(n, 0),
+            "out_of_bounds": sum(1 for key in out_of_bounds if key[0] == n),
+            "recomputed": node_recomputed(n),
+            "problems": problems.folded(n)[:50],
+            "problem_count": problems.count(n),
+            "unacked_by_injected_faults": sum(1 for key in injected if key[0] == n),
+        })
     return {
         "ok": not problems and not log.truncated,
         "truncated": log.truncated,
@@ -261,4 +376,19 @@ def audit(log: Log) -> dict:
         "injected": dict(sorted(Counter(e["kind"] for e in faults).items())),
         "unacked_by_injected_faults": len(injected),
         "reader_stopped_at": log.error,
+        "axes": axes,
+        "bus_problems": problems.folded(None)[:50],   # the findings that belong to no node (counter gaps)
     }
+
+
+def _ack_of(f: P.Frame | None) -> tuple[int, int, int] | None:
+    """(gains seq, result, effect sample) of the acknowledgement a frame carries: a Gains_Ack, or
+    a Capture_FD part 0 with Fd_Ack_Count 1 (on CAN FD the drive sends no Gains_Ack for it)."""
+    if f is None:
+        return None
+    s = f.signals
+    if f.name == "Bench_Drive" and s.get("Drive_Mux") == P.MUX_ACK:
+        return int(s["Ack_Seq"]), int(s["Ack_Result"]), int(s["Effect_Sample"])
+    if f.name == "Capture_FD" and s.get("Fd_Part") == 0 and s.get("Fd_Ack_Count"):
+        return int(s["Fd_Ack_Seq"]), int(s["Fd_Ack_Result"]), int(s["Fd_Effect_Sample"])
+    return None

@@ -78,6 +78,8 @@ TUNER_CYCLE = {
         "step": {"type": "integer", "description": "sample of the tuning instant"},
         "t": {"type": "number", "description": "s"},
         "window_seq": {"type": ["integer", "null"]}, "gains_seq": {"type": ["integer", "null"]},
+        "node": {"type": ["integer", "null"], "description": "node id of the axis whose tuner decided; "
+                 "null or absent (records from before several axes): the config's node_id"},
         "states": {**ARRAY, "description": "window (n+1) x [theta rad, w rad/s, ia A, ib A, integral rad] "
                    "(dc: [ia A, w rad/s, integral rad]), float64"},
         "u": {**ARRAY, "description": "voltage over each window step (V), float64"},

@@ -94,15 +94,17 @@ class Recorder:
             log.error("recorder: the writer process is gone (%s); %s keeps what it wrote", e, self.path)
             self._failed = True
 
-    def cycle(self, window, cycle, gains_seq: int | None = None, dt: float | None = None) -> None:
-        """One tuner decision with everything needed to re-run it (hil replay).
+    def cycle(self, window, cycle, gains_seq: int | None = None, dt: float | None = None,
+              node: int | None = None) -> None:
+        """One tuner decision with everything needed to re-run it (hil replay); node: the axis
+        (node id) whose tuner decided, for a record of several axes (None: the config's node_id).
 
         The reference ahead is not stored: replay derives it from the recorded scenario, as the
         host did.
         """
         obj = {
             "step": cycle.step, "t": cycle.step * dt if dt else None,
-            "window_seq": getattr(window, "seq", None), "gains_seq": gains_seq,
+            "window_seq": getattr(window, "seq", None), "gains_seq": gains_seq, "node": node,
             "state_before": cycle.state_before, "theta_before": cycle.theta_before,
             "gains_before": cycle.gains_before, "theta": cycle.theta, "id_cost": cycle.id_cost,
             "gains": cycle.gains, "pred_cost": cycle.pred_cost, "pred_violations": cycle.pred_violations,

@@ -14,10 +14,11 @@ import numpy as np  # noqa: E402
 
 from hil.bench import reference_profile  # noqa: E402
 from hil.models import bldc  # noqa: E402
+from hil.protocol import codec as P  # noqa: E402
 from hil.protocol.budget import frame_time_s  # noqa: E402
 from hil.record.audit import _msg  # noqa: E402
 from hil.record.reader import Log  # noqa: E402
-from hil.record.replay import run_config_of  # noqa: E402
+from hil.record.replay import nodes_of, run_config_of  # noqa: E402
 from hil.record.schemas import unpack_array  # noqa: E402
 
 BUDGET_US = 5000.0
@@ -66,22 +67,17 @@ def gains_figure(t_c: np.ndarray, g: np.ndarray, zoom_s: float = 0.25):
     return fig
 
 
-def report(log: Log, out_dir: str | Path) -> dict:
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    cfg = log.first("/config") or {}
-    run = run_config_of(log)
+def _axis_plots(run: dict, cycles: list, traces: list, faults: list, save, suffix: str = "",
+                title: str = "") -> None:
+    """One run's (one axis's) plots: speed, control, phase voltages (in-process records), gains,
+    parameters and latency, saved as NAME{suffix}.png, each titled with `title` when given;
+    faults: the injected faults to mark on the speed error."""
     dt = run["tuner"]["dt_s"]
-    cycles = log.topic("/tuner/cycles")
-    traces = log.topic("/plant/trace")
-    summary = log.first("/summary") or {}
-    files = []
 
-    def save(fig, name):
-        fig.tight_layout()
-        fig.savefig(out / name, dpi=110)
-        plt.close(fig)
-        files.append(name)
+    def save_as(fig, name):
+        if title:
+            fig.suptitle(title, fontsize=11, fontweight="bold")
+        save(fig, name.replace(".png", f"{suffix}.png"))
 
     t_c = np.array([c["step"] * dt for c in cycles])
     overview = next((tr for tr in traces if tr["t"] < 0), None)
@@ -110,7 +106,6 @@ def report(log: Log, out_dir: str | Path) -> dict:
     # the start-up's and the steps' errors span +-150 rad/s: symmetric log keeps the rest readable
     ax_err.set_yscale("symlog", linthresh=1.0)
     ax_err.grid(alpha=0.3)
-    faults = log.topic("/faults")
     if faults:   # injected faults (hil.faults) as ticks on the time axis of the error, by kind
         kinds = sorted({e["kind"] for e in faults})
         colours = plt.cm.tab10(np.arange(len(kinds)) % 10)
@@ -119,14 +114,14 @@ def report(log: Log, out_dir: str | Path) -> dict:
             ax_err.plot(ts, np.full(len(ts), 0.04), "|", ms=9, mew=1.0, color=c, label=f"{kind} ({len(ts)})",
                         transform=ax_err.get_xaxis_transform())   # along the bottom edge, off the data
         ax_err.legend(loc="upper right", fontsize=7, title="injected faults", title_fontsize=7)
-    save(fig, "speed.png")
+    save_as(fig, "speed.png")
     # control action
     fig, ax = plt.subplots(figsize=(9, 3.5))
     ax.plot(t, u, lw=0.8)
     ax.set_xlabel("t (s)")
     ax.set_ylabel("u (V)")
     ax.set_title("control action")
-    save(fig, "control.png")
+    save_as(fig, "control.png")
     # phase voltages over short windows
     spans = [tr for tr in traces if tr["t"] >= 0]
     if spans:
@@ -141,9 +136,9 @@ def report(log: Log, out_dir: str | Path) -> dict:
             axi.set_title(f"from {tr['t']:g} s")
         np.atleast_1d(axes)[0].set_ylabel("V")
         np.atleast_1d(axes)[0].legend(fontsize=7)
-        save(fig, "phase_voltages.png")
+        save_as(fig, "phase_voltages.png")
     if cycles:
-        save(gains_figure(t_c, np.array([c["gains"] for c in cycles])), "gains.png")
+        save_as(gains_figure(t_c, np.array([c["gains"] for c in cycles])), "gains.png")
         th = np.array([c["theta"] for c in cycles])
         true = _true_theta(run, t_c)
         fig, axes = plt.subplots(4, 2, figsize=(10, 9), sharex=True)
@@ -153,7 +148,7 @@ def report(log: Log, out_dir: str | Path) -> dict:
             axi.set_title(bldc.THETA_NAMES[i], fontsize=9)
         axes.flat[0].legend(fontsize=7)
         axes.flat[7].axis("off")
-        save(fig, "parameters.png")
+        save_as(fig, "parameters.png")
         us = np.array([c["id_us"] + c["pred_us"] for c in cycles])
         fig, ax = plt.subplots(figsize=(7, 3.5))
         ax.hist(us, bins=50)
@@ -161,13 +156,71 @@ def report(log: Log, out_dir: str | Path) -> dict:
         ax.set_xlabel("tuning cycle (us)")
         ax.set_ylabel("cycles")
         ax.legend()
-        save(fig, "latency.png")
+        save_as(fig, "latency.png")
+
+
+def _cell(v) -> str:
+    if v is None:
+        return "-"
+    return f"{v:.4g}" if isinstance(v, float) else str(v)
+
+
+def axes_table(axes: list[dict]) -> list[str]:
+    """The Markdown table of a multi-axis summary's `axes`: one row per node (ISE, ISE after
+    start-up where the summary has it, cycles, deadline misses, late effects, lost frames; a node
+    that left the run says why), and their sums."""
+    cols = [("ise", "ISE (rad^2/s)"), ("ise_after_startup", "ISE after start-up"), ("cycles", "cycles"),
+            ("deadline_misses", "deadline misses"), ("late_effects", "late effects"), ("lost_frames", "lost frames")]
+    if not any("ise_after_startup" in a for a in axes):
+        cols.pop(1)
+    rows = [{**a, "lost_frames": (a.get("frames") or {}).get("lost")} for a in axes]
+    sums = {k: sum(r[k] for r in rows) if all(isinstance(r.get(k), int | float) for r in rows) else None
+            for k, _h in cols}
+    lines = ["| node | " + " | ".join(h for _k, h in cols) + " |", "|---|" + "---|" * len(cols)]
+    for node, r in [(r.get("node_id"), r) for r in rows] + [("all", sums)]:
+        note = f" (left the run: {r['lost']})" if r.get("lost") else ""
+        lines.append(f"| {node} | " + " | ".join(_cell(r.get(k)) for k, _h in cols) + " |" + note)
+    return lines
+
+
+def report(log: Log, out_dir: str | Path) -> dict:
+    """The plots and summary.md of a record. A record of several axes: one set of plots per axis
+    (speed_node1.png, gains_node1.png, ..., each titled with its node id and scenario), the load
+    of the whole bus, and in summary.md a table of every axis (ISE, ISE after start-up, cycles,
+    deadline misses, late effects, lost frames) from the summary's `axes`."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    cfg = log.first("/config") or {}
+    cycles = log.topic("/tuner/cycles")
+    traces = log.topic("/plant/trace")
+    summary = log.first("/summary") or {}
+    faults = log.topic("/faults")
+    files = []
+
+    def save(fig, name):
+        fig.tight_layout()
+        fig.savefig(out / name, dpi=110)
+        plt.close(fig)
+        files.append(name)
+
+    nodes = nodes_of(log)
+    several = len(nodes) > 1
+    if several:
+        default = cfg.get("node_id", nodes[0])
+        for n in nodes:
+            run = run_config_of(log, n)
+            mine = [c for c in cycles if (default if c.get("node") is None else c["node"]) == n]
+            _axis_plots(run, mine, [], [e for e in faults if P.split_id(e["id"])[0] == n], save,
+                        suffix=f"_node{n}", title=f"node {n} ({run['scenario'].get('name', '')})".replace(" ()", ""))
+    else:
+        _axis_plots(run_config_of(log), cycles, traces, faults, save)
     frames = log.topic("/can/frames")
     if frames:
         bitrate = cfg.get("link", {}).get("bitrate", 1e6)
+        data_bitrate = cfg.get("link", {}).get("data_bitrate")   # (CAN FD: the data phase's)
         ts = np.array([f["timestamp"] for f in frames])
-        busy = np.array([frame_time_s(len(m.data), bitrate, extended=m.is_extended_id, fd=m.is_fd)
-                         for m in map(_msg, frames)])
+        busy = np.array([frame_time_s(len(m.data), bitrate, extended=m.is_extended_id, fd=m.is_fd,
+                                      data_bitrate=data_bitrate) for m in map(_msg, frames)])
         # frames carry wall-clock stamps: map them linearly onto the run's simulated time
         sim_s = float(summary.get("sim_s") or 0.0) or (ts.max() - ts.min())
         t_sim = (ts - ts.min()) * sim_s / max(ts.max() - ts.min(), 1e-9)
@@ -179,7 +232,8 @@ def report(log: Log, out_dir: str | Path) -> dict:
         ax.axhline(50, color="r", ls="--", label="50 % limit")
         ax.set_ylim(0, max(60, 110 * load.max() / width))
         ax.set_xlabel("simulated time (s)")
-        ax.set_ylabel(f"bus load at {bitrate / 1e6:g} Mbit/s (%)")
+        ax.set_ylabel(f"bus load at {bitrate / 1e6:g} Mbit/s (%)" if not data_bitrate or data_bitrate == bitrate
+                      else f"bus load at {bitrate / 1e6:g}/{data_bitrate / 1e6:g} Mbit/s (%)")
         ax.legend()
         save(fig, "bus_load.png")
     md = ["# Run report", "", f"record: `{log.path}`" + (" (truncated)" if log.truncated else ""), ""]
@@ -191,6 +245,8 @@ def report(log: Log, out_dir: str | Path) -> dict:
     for k in ("incomplete_windows", "faults"):
         if summary.get(k):
             md.append(f"- {k}: {json.dumps(summary[k])}")
+    if several and summary.get("axes"):
+        md += ["", *axes_table(summary["axes"])]
     md += ["", *[f"![{f}]({f})" for f in files]]
     (out / "summary.md").write_text("\n".join(md) + "\n")
     files.append("summary.md")
