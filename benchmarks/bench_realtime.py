@@ -92,6 +92,10 @@ def one_run(netns: str, config: str, sets: list[str]) -> dict:
     host = out.get("host")
     if isinstance(host, dict):
         row["host"] = {"cpu_pct": host.get("cpu_pct")}
+    if len(out.get("axes") or []) > 1:   # several axes: each one's own figures
+        row["axes"] = [{"node_id": a["node_id"], "deadline_misses": a["deadline_misses"],
+                        "late_effects": a["late_effects"], "frames_lost": a["frames"]["lost"], "cycles": a["cycles"]}
+                       for a in out["axes"]]
     return row
 
 

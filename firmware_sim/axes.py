@@ -158,7 +158,6 @@ def run_realtime(drives: list) -> dict:
     link = drives[0].link
     dt = drives[0].dt
     chunk = max(1, round(link["chunk_s"] / dt))
-    tick = drives[0].tick_steps
     at_instant = link["gains_take_effect"] == "at_instant"
     plans = {}
     for d in drives:
@@ -174,7 +173,7 @@ def run_realtime(drives: list) -> dict:
         live = [d for d in drives if not d.runner.done]
         if not live:
             break
-        target = (k // tick + 1) * tick
+        target = min(d.next_tick() for d in live)
         for d in live:
             d.poll(0.0)
             d.check_watchdog()

@@ -61,8 +61,10 @@ class Drive:
         self.period_steps = round(self.tuner["period_s"] / dt)
         self.hb_steps = max(1, round(self.link["heartbeat_period_s"] / dt))
         self.enc_steps = max(1, round(self.link["encoder_period_s"] / dt))
-        # periodic duties (frames in, watchdog, encoder estimates) every tick_steps samples
+        # periodic duties (frames in, watchdog, encoder estimates) every tick_steps samples, at
+        # the phase of the axis's tuning instants (axes on one bus do not all send at once)
         self.tick_steps = math.gcd(self.hb_steps, self.enc_steps)
+        self.phase_steps = round(bench.get("window_offset_s", 0.0) / dt)
         self.latency_steps = self._latency_steps() if self.link["model_latency"] else 0
         faults = bench.get("faults")
         # lockstep with injected faults: the drive announces each wait (Lockstep_Await), and the
@@ -499,15 +501,19 @@ class Drive:
         """Integrate to k_target in chunks between the periodic duties (lockstep, open loop)."""
         r = self.runner
         k_target = min(k_target, r.n_steps)   # the runner stops at n_steps: a later target never comes
-        tick = self.tick_steps
         while r.k < k_target:
-            r.advance_to(min(k_target, (r.k // tick + 1) * tick))
+            r.advance_to(min(k_target, self.next_tick()))
             self._periodic_duties()
+
+    def next_tick(self) -> int:
+        """The sample of the next periodic tick after the current one."""
+        k = self.runner.k - self.phase_steps
+        return (k // self.tick_steps + 1) * self.tick_steps + self.phase_steps
 
     def _periodic_duties(self) -> None:
         """On a tick: heartbeats every heartbeat_period_s, encoder estimates every encoder_period_s,
         then frames in and the watchdog."""
-        k = self.runner.k
+        k = self.runner.k - self.phase_steps
         if k % self.tick_steps:
             return
         if k % self.hb_steps == 0:

@@ -78,17 +78,18 @@ def drifted(p_nom, amp, omega, shape, t, i):
 
 @nb.njit(cache=True)
 def advance_bldc(x, k0, n, dt, p_nom, pole_pairs, gains, u_limit, ref_t, ref_v, scen,
-                 drift_amp, drift_omega, shape, seed, trace):
+                 drift_amp, drift_omega, shape, seed, trace, ise0=0.0):
     """Advance the BLDC closed loop n steps from step k0; x = [theta, w, ia, ib, integral].
 
     gains = [kp, ki]; p_nom = [b0, J, L, R, km, ke, tau_L]; shape: the parameters' steps and ramps
-    (firmware_sim.scenario.pack_shape); returns the ISE of these steps (rad^2/s). trace must have
+    (firmware_sim.scenario.pack_shape); returns ise0 plus the ISE of these steps (rad^2/s), summed
+    on from ise0 so that a run's ISE is the same however it is cut into calls. trace must have
     at least n rows of N_TRACE columns.
     """
     kp, ki = gains[0], gains[1]
     p = np.empty(7)
     th = np.empty(7)
-    ise = 0.0
+    ise = ise0
     for j in range(n):
         k = k0 + j
         t = k * dt
@@ -132,16 +133,16 @@ def measure_bldc(x, k, scen, seed, out):
 
 @nb.njit(cache=True)
 def advance_dc(x, k0, n, dt, p_nom, gains, u_limit, open_loop_v, ref_t, ref_v, scen,
-               drift_amp, drift_omega, shape, seed, trace):
+               drift_amp, drift_omega, shape, seed, trace, ise0=0.0):
     """Advance the DC drive n steps from step k0; x = [ia, w, integral].
 
     Speed control (PI on measured speed) when open_loop_v is NaN, else the constant armature
     voltage open_loop_v (V). p_nom = [Ra, La, Bm, J, K, TL]. Trace columns as TRACE_COLUMNS,
-    with theta and i_b unused (0). Returns the ISE of these steps (rad^2/s).
+    with theta and i_b unused (0). Returns ise0 plus the ISE of these steps (rad^2/s).
     """
     kp, ki = gains[0], gains[1]
     p = np.empty(6)
-    ise = 0.0
+    ise = ise0
     for j in range(n):
         k = k0 + j
         t = k * dt

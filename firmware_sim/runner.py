@@ -79,28 +79,29 @@ class PlantRunner:
         self._advance(0)  # load the kernel now, not inside a timed run
 
     def _advance(self, n: int) -> float:
+        """n steps on; the run's ISE so far (rad^2/s), summed on sample by sample."""
         p = self.plant
         if p.kind == "bldc":
             return advance_bldc(self.x, self.k, n, self.dt, p.p_nom, p.pole_pairs, self.gains, p.u_limit, p.ref_t,
-                                p.ref_v, p.scen, p.drift_amp, p.drift_omega, p.shape, p.noise_seed, self._trace)
+                                p.ref_v, p.scen, p.drift_amp, p.drift_omega, p.shape, p.noise_seed, self._trace,
+                                self.ise)
         return advance_dc(self.x, self.k, n, self.dt, p.p_nom, self.gains, p.u_limit, self.open_loop_v, p.ref_t,
-                          p.ref_v, p.scen, p.drift_amp, p.drift_omega, p.shape, p.noise_seed, self._trace)
+                          p.ref_v, p.scen, p.drift_amp, p.drift_omega, p.shape, p.noise_seed, self._trace, self.ise)
 
     def advance_to(self, k_target: int) -> None:
         """Integrate up to (not including) sample k_target under the current gains."""
         k_target = min(k_target, self.n_steps)
         while self.k < k_target:
             n = min(k_target - self.k, self._trace.shape[0])
-            if self.k < self.n_first:
-                n = min(n, self.n_first - self.k)
-            d = self._advance(n)
-            self.ise += d
-            if self.k < self.n_first:
-                self.ise_first += d
+            for cut in (self.n_first, self.n_startup):   # (the ISE is summed on: cuts change nothing of it)
+                if self.k < cut:
+                    n = min(n, cut - self.k)
+            self.ise = self._advance(n)
+            if self.k + n == self.n_first:
+                self.ise_first = self.ise
+            if self.k + n == self.n_startup:
+                self.ise_startup = self.ise
             tr = self._trace[:n]
-            if self.k < self.n_startup:   # chunks are not cut here (that would reorder the ISE's sum)
-                m = min(n, self.n_startup - self.k)
-                self.ise_startup += d if m == n else self.dt * float(np.sum((tr[:m, 7] - tr[:m, 6]) ** 2))
             if self._next_keep < self._keep.size:
                 i0 = self._next_keep
                 i1 = int(np.searchsorted(self._keep, self.k + n))

@@ -24,7 +24,7 @@ from hil.config.schema import (
     Sequence,
     Spec,
 )
-from hil.protocol.budget import answer_latency_s, axes_contention_s
+from hil.protocol.budget import answer_latency_s, axes_contention_s, stagger_offsets
 
 __all__ = ["ConfigError", "CONFIG_DIR", "axis_view", "build_run", "load_bench", "load_run", "load_section",
            "parse_nodes", "section_path", "select_nodes"]
@@ -555,6 +555,13 @@ def _with_axes(bench: dict, axes: list[dict], file: str) -> dict:
     """bench with its axes (each with its contention_s on the shared bus) and, for the code that
     serves one axis, the first axis's run, node_id and contention_s at the top level."""
     link = bench["link"]
+    if any(a["window_offset_s"] is None for a in axes):   # staggered: each where the bus delays it least
+        auto = stagger_offsets(link, axes)
+        for a, off in zip(axes, auto, strict=True):
+            if a["window_offset_s"] is None:
+                a["window_offset_s"] = off
+                tuner = a["run"]["tuner"]
+                tuner["first_tuning_s"] = round((tuner["first_tuning_s"] + off) / tuner["dt_s"]) * tuner["dt_s"]
     for a in axes:
         tuner = a["run"]["tuner"]
         window_samples = round(tuner["window_s"] / tuner["dt_s"]) + 1
@@ -574,15 +581,16 @@ def _with_axes(bench: dict, axes: list[dict], file: str) -> dict:
                                   f"({tuner['period_s'] * 1e3:.3g} ms); lower link.host_allowance_s or use on_arrival")
     first = axes[0]
     return {**bench, "axes": axes, "run": first["run"], "node_id": first["node_id"],
-            "contention_s": first["contention_s"]}
+            "contention_s": first["contention_s"], "window_offset_s": first["window_offset_s"]}
 
 
 def axis_view(bench: dict, node_id: int) -> dict:
-    """The bench as one axis's code sees it: that axis's run, node_id and contention_s at the top
-    level (the bus, link, drive limits and faults are the bench's)."""
+    """The bench as one axis's code sees it: that axis's run, node_id, contention_s and
+    window_offset_s at the top level (the bus, link, drive limits and faults are the bench's)."""
     for a in bench["axes"]:
         if a["node_id"] == node_id:
-            return {**bench, "run": a["run"], "node_id": node_id, "contention_s": a["contention_s"]}
+            return {**bench, "run": a["run"], "node_id": node_id, "contention_s": a["contention_s"],
+                    "window_offset_s": a["window_offset_s"]}
     raise KeyError(node_id)
 
 
@@ -613,7 +621,8 @@ def _bench_run(run_ref, p: Path, file: str, run_sets, seed) -> dict:
 def _axes(raw: dict, p: Path, file: str, run_sets, seed) -> list[dict]:
     """The axes of a multi-axis bench config: each a node id and a run, the top-level run (a
     mapping) being every axis's default; seed S on the command line gives axis i seed S + i.
-    Tuning instants are staggered across the period: window_offset_s, by default i / n of it."""
+    Tuning instants are staggered across the period by window_offset_s: given for every axis,
+    or for none (then each where the others' frames delay it least: stagger_offsets)."""
     items = raw["axes"]
     if "node_id" in raw:
         raise ConfigError(file, "node_id", "a config with axes gives each axis its node_id (axes[i].node_id)")
@@ -649,7 +658,9 @@ def _axes(raw: dict, p: Path, file: str, run_sets, seed) -> list[dict]:
             run = build_run(run_raw, seed=None if seed is None else seed + i, sets=own_sets + list(run_sets),
                             base=p.parent, file=file)
         except ConfigError as e:
-            raise ConfigError(e.file, f"{where}.run.{e.path}" if e.file == file else e.path, e.reason) from None
+            if e.file == file:
+                raise ConfigError(file, f"{where}.run.{e.path}", e.reason) from None
+            raise ConfigError(e.file, e.path, f"{e.reason} (in {where}'s run)") from None
         axes.append({"node_id": node, "run": run, "offset_raw": item.get("window_offset_s")})
     t0 = axes[0]["run"]["tuner"]
     for i, a in enumerate(axes):
@@ -659,15 +670,14 @@ def _axes(raw: dict, p: Path, file: str, run_sets, seed) -> list[dict]:
                 raise ConfigError(file, f"axes[{i}].run.tuner.{key}",
                                   f"{t[key]} differs from axes[0]'s {t0[key]}: the axes share one clock and one period")
         off = a.pop("offset_raw")
-        if off is None:
-            off = round(i * t["period_s"] / len(axes) / t["dt_s"]) * t["dt_s"]
-        off = NONNEG.check(off, f"axes[{i}].window_offset_s", file)
-        if off >= t["period_s"]:
-            raise ConfigError(file, f"axes[{i}].window_offset_s",
-                              f"must be under the tuning period ({t['period_s']} s)")
-        if off:
-            _check_ratio(file, f"axes[{i}].window_offset_s", off, t["dt_s"], "window_offset_s")
-        a["window_offset_s"] = off
-        t["first_tuning_s"] = round((t["first_tuning_s"] + off) / t["dt_s"]) * t["dt_s"]
+        if off is not None:
+            off = NONNEG.check(off, f"axes[{i}].window_offset_s", file)
+            if off >= t["period_s"]:
+                raise ConfigError(file, f"axes[{i}].window_offset_s",
+                                  f"must be under the period ({t['period_s']} s)")
+            if off:
+                _check_ratio(file, f"axes[{i}].window_offset_s", off, t["dt_s"], "window_offset_s")
+            t["first_tuning_s"] = round((t["first_tuning_s"] + off) / t["dt_s"]) * t["dt_s"]
+        a["window_offset_s"] = off     # (None: staggered by _with_axes)
     return axes
 

@@ -129,46 +129,80 @@ def axes_contention_s(link: dict, axes: list[dict]) -> list[float]:
     command makes every frame of a lower node win). The axis's window and answer are laid on
     the period's timeline: each waits out the window and answer spans of every lower node that it
     meets (modulo the tuning period), and their periodic frames (a heartbeat and encoder
-    estimates each, sent together at the period's start), the host allowance running meanwhile;
+    estimates each, sent at its own tuning instants' phase), the host allowance running meanwhile;
     on top, one frame of the longest kind already on the bus when it starts (frames are not
-    pre-empted). With gains taking effect at
-    the instant the capture is the latency before the axis's offset: a fixed point, and where it
-    does not settle, the largest latency it went through."""
-    n = len(axes)
-    if n < 2:
-        return [0.0] * n
-    period = axes[0]["run"]["tuner"]["period_s"]
-    longest = max(frame_time_s(b, link["bitrate"], extended=e, fd=f, data_bitrate=link["data_bitrate"])
-                  for b, e, f in window_frames_spec(link, MAX_SAMPLES) + answer_frames_spec(link))
-    periodic = frame_time_s(8, link["bitrate"])
-    answer = frames_time_s(link, answer_frames_spec(link))
-    at_instant = link["gains_take_effect"] == "at_instant"
+    pre-empted). With gains taking effect at the instant the capture is the latency L before the
+    axis's offset: the smallest L whose answer is through within L."""
+    if len(axes) < 2:
+        return [0.0] * len(axes)
     busy: list[tuple[int, float, float]] = []   # (node, start, length) of the spans laid so far
-    out = [0.0] * n
-    for i in sorted(range(n), key=lambda i: axes[i]["node_id"]):
-        a = axes[i]
-        tuner = a["run"]["tuner"]
-        window = frames_time_s(link, window_frames_spec(link, round(tuner["window_s"] / tuner["dt_s"]) + 1))
-        base = window + link["host_allowance_s"] + answer
-        lower = [(s, length) for node, s, length in busy if node < a["node_id"]]
-        n_lower = len({node for node, _s, _l in busy if node < a["node_id"]})
-        if n_lower:   # their heartbeats and encoder estimates, all sent at the period's start (sample 0 mod period)
-            lower.append((0.0, 2 * periodic * n_lower))
-        extra = longest
-        latency, worst = base + extra, 0.0
-        for _ in range(8):
-            capture = a["window_offset_s"] - latency if at_instant else a["window_offset_s"]
-            w_end = _send(capture, window, lower, period)
-            a_end = _send(w_end + link["host_allowance_s"], answer, lower, period)
-            new = a_end - capture + extra
-            worst = max(worst, new)
-            if abs(new - latency) < 1e-9 or not at_instant:
-                worst = new
-                break
-            latency = new
-        out[i] = worst - base
-        busy += [(a["node_id"], capture % period, w_end - capture), (a["node_id"], (a_end - answer) % period, answer)]
+    out = [0.0] * len(axes)
+    for i in sorted(range(len(axes)), key=lambda i: axes[i]["node_id"]):
+        out[i], spans = _place(link, axes[i], axes[i]["window_offset_s"], busy)
+        busy += spans
     return out
+
+
+def stagger_offsets(link: dict, axes: list[dict]) -> list[float]:
+    """Window offsets (s) for axes (node_id, run) that leave each axis the least contention: in
+    node order, each axis takes the offset (on a grid of period / 100, in whole samples) whose
+    answer the lower nodes delay least, the nearer to i / n of the period on a tie."""
+    n = len(axes)
+    period, dt = axes[0]["run"]["tuner"]["period_s"], axes[0]["run"]["tuner"]["dt_s"]
+    grid = max(1, round(period / 100 / dt)) * dt
+    offsets = [0.0] * n
+    busy: list[tuple[int, float, float]] = []
+    for rank, i in enumerate(sorted(range(n), key=lambda i: axes[i]["node_id"])):
+        nominal = rank * period / n
+        best = None
+        for k in range(round(period / grid)) if rank else [0]:
+            off = k * grid
+            c, spans = _place(link, axes[i], off, busy, limit=best[0] if best else None)
+            if c is None:
+                continue
+            d = abs(off - nominal)
+            key = (round(c, 9), min(d, period - d))
+            if best is None or key < best[:2]:
+                best = (*key, off, spans)
+        offsets[i] = best[2]
+        busy += best[3]
+    return offsets
+
+
+def _place(link: dict, a: dict, offset: float, busy: list, limit: float | None = None):
+    """(contention_s, the spans it occupies) of axis a at window offset `offset` (s) among the
+    busy spans of the axes laid so far; (None, None) once the contention passes `limit`."""
+    tuner = a["run"]["tuner"]
+    period = tuner["period_s"]
+    window = frames_time_s(link, window_frames_spec(link, round(tuner["window_s"] / tuner["dt_s"]) + 1))
+    answer = frames_time_s(link, answer_frames_spec(link))
+    base = window + link["host_allowance_s"] + answer
+    extra = max(frame_time_s(b, link["bitrate"], extended=e, fd=f, data_bitrate=link["data_bitrate"])
+                for b, e, f in window_frames_spec(link, MAX_SAMPLES) + answer_frames_spec(link))
+    lower = [(s, length) for node, s, length in busy if node < a["node_id"]]
+    at_instant = link["gains_take_effect"] == "at_instant"
+
+    def through(latency: float) -> tuple[float, float, float]:
+        capture = offset - latency if at_instant else offset
+        w_end = _send(capture, window, lower, period)
+        return capture, w_end, _send(w_end + link["host_allowance_s"], answer, lower, period)
+
+    # with gains at the instant the drive takes the window the modelled latency L early: the
+    # smallest L (in steps of 5 samples) whose answer is through within L; on arrival, what it takes
+    latency = base + extra
+    while True:
+        capture, w_end, a_end = through(latency)
+        took = a_end - capture + extra
+        if not at_instant or took <= latency + 1e-12 or latency >= period:
+            break
+        if limit is not None and latency - base > limit:
+            return None, None
+        latency += 5 * tuner["dt_s"]
+    worst = max(latency, took) if at_instant else took
+    spans = [(a["node_id"], capture % period, w_end - capture), (a["node_id"], (a_end - answer) % period, answer),
+             # its heartbeat and encoder estimates, sent at its own instants (the offset's phase)
+             (a["node_id"], offset % period, 2 * frame_time_s(8, link["bitrate"]))]
+    return worst - base, spans
 
 
 MAX_SAMPLES = 11
@@ -177,7 +211,9 @@ MAX_SAMPLES = 11
 def _send(t: float, need: float, busy: list[tuple[float, float]], period: float) -> float:
     """When `need` s of frames queued at t are through, yielding to the busy spans (start, length)
     (modulo period) of nodes that win arbitration."""
-    for _ in range(10_000):
+    if sum(length for _s, length in busy) >= period:
+        return math.inf
+    for _ in range(8 * len(busy) + 8):   # (each pass leaves a span or reaches the next: a period is few passes)
         if need <= 1e-12:
             return t
         inside = [length - (t - s) % period for s, length in busy if (t - s) % period < length - 1e-12]
