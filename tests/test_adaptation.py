@@ -29,11 +29,12 @@ def _run(sets, scenario="doc", seed=1):
 
 def test_options_off_reproduce_the_old_default_bit_for_bit():
     """keep_unless_better 0, keep_margin 0, load identified, tau_L <= 0.05 N m: the default tuner as it
-    was before these options (commit 815b41c: doc seed 1 ISE 28.094365131882142), every cycle's gains
-    the optimiser's, nothing evaluated beside them."""
+    was before these options (commit 815b41c: doc seed 1 ISE 28.094365131882142, summed chunk by
+    chunk; 28.09436513188381 since the plant sums its ISE on sample by sample across calls, 044fd04:
+    the same run), every cycle's gains the optimiser's, nothing evaluated beside them."""
     r = _run(["tuner.prediction.keep_margin=0", "tuner.prediction.keep_unless_better=0",
               "tuner.prediction.load=identified", "tuner.identification.tau_L_max_Nm=0.05"])
-    assert r.ise == 28.094365131882142
+    assert r.ise == 28.09436513188381
     assert all(c.extra == {} for c in r.cycles)
 
 

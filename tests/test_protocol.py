@@ -315,5 +315,7 @@ def test_default_bench_traffic_under_half_a_1mbit_bus():
     assert all(m["frame_us"] == pytest.approx(135.0) for m in out["messages"].values())
     assert out["total_load_pct"] == pytest.approx(100.0 * frames_per_s * 135e-6)
     # 11 samples + header + end, 3 answer frames and an ack per 5 ms period at least
-    assert out["messages"]["Capture window samples"]["frames_per_s"] == 11 / 0.005
+    assert out["messages"]["Capture window (classic 8 B)"]["frames_per_s"] == (11 + 2) / 0.005
+    assert out["messages"]["Answer (classic 8 B)"]["frames_per_s"] == 3 / 0.005
+    assert out["messages"]["Gains_Ack"]["frames_per_s"] == 1 / 0.005
     assert out["total_load_pct"] <= 50.0

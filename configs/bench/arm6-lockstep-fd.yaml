@@ -5,9 +5,9 @@
 # the arm, the wrist little), and the wrist's last joint picks up and sets down a payload.
 # On CAN FD the window is two 64-byte Capture_FD frames (the last acknowledgement in the
 # first), the answer one Answer_FD: `hil budget --config configs/bench/arm6-lockstep-fd.yaml`
-# prices it per axis and in total. The tuning instants are staggered by a sixth of the period;
-# each axis's modelled answer latency counts the frames of lower node ids that win the bus
-# ahead of its own.
+# prices it per axis and in total. The tuning instants are staggered where the others delay each
+# axis least (hil.protocol.budget.stagger_offsets); each axis's modelled answer latency counts
+# the frames of lower node ids that win the bus ahead of its own.
 run: {motor: bldc, scenario: noc, tuner: catscg}
 axes:
   - {node_id: 1, seed: 1, run: {scenario: doc}, set: [motor.J=1.012e-3]}       # base: 2.0 x the rotor
