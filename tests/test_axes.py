@@ -431,3 +431,33 @@ def test_the_shipped_multi_axis_configs_load():
         bench = load_bench(ROOT / "configs/bench" / path)
         assert len(bench["axes"]) >= 2
         assert yaml.safe_load((ROOT / "configs/bench" / path).read_text())["axes"]
+
+
+def test_a_host_silence_puts_every_axis_in_fallback_within_its_timeout_and_each_resumes():
+    """Lockstep, both axes, the fault layer silencing every host frame for 150 ms at 1.5 s: each
+    axis's watchdog trips one timeout after the last host frame it heard (within a period) and
+    tuning resumes on each after the host clears it."""
+    at, length = 1.5, 0.15
+    bench = load_bench(AXES2, [f"bus.channel={_channel()}", f"faults.host_to_drive.silence.at_s={at}",
+                               f"faults.host_to_drive.silence.for_s={length}"])
+    drive, out = spawn_drive(bench, "", [], None)
+    bus = open_bus(bench, host=True)
+    try:
+        hosts = Hosts(bench, bus)
+        hosts.attach()
+        hosts.start()
+        hosts.run()
+        s = hosts.summary()
+    finally:
+        bus.shutdown()
+        drive.join(HANG_S)
+    dt, wd, period = 5e-6, bench["link"]["watchdog_timeout_s"], 5e-3
+    assert s["done"] and s["faults"]["host_to_drive"]["silenced"] > 0
+    for node, d in out["drives"].items():
+        assert d.fallback_step is not None and not d.fallback, node      # fell back, and was cleared
+        # the last host frame it heard: its last answer before the fallback (gains applied on arrival)
+        heard = max(k for _seq, k, _kp, _ki in d.applied if k < d.fallback_step) * dt
+        assert at - period < heard and heard + wd < d.fallback_step * dt <= heard + wd + period, (node, heard)
+        after = [k for _seq, k, _kp, _ki in d.applied if k * dt > at + length]
+        assert after and min(after) * dt < at + length + 0.1, node      # tuning again soon after
+    assert all(a["clear_errors_sent"] >= 1 for a in s["axes"])
