@@ -10,7 +10,6 @@ and `ip netns`). Timeouts are hang guards, never speed checks.
 from __future__ import annotations
 
 import json
-import signal
 import subprocess
 import sys
 import time
@@ -21,6 +20,8 @@ import can
 import numpy as np
 import pytest
 import yaml
+from helpers import HANG_S, kill_mid_run, netns_cmd, stop
+from helpers import netns_popen as _popen
 
 from firmware_sim.axes import SharedBus, run_axes
 from firmware_sim.drive import Drive
@@ -32,11 +33,9 @@ from hil.protocol.budget import axes_contention_s, frame_time_s, frames_time_s, 
 
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
-NETNS = ROOT / "scripts" / "netns-bus.sh"
 ARM6 = ROOT / "configs/bench/arm6-lockstep-fd.yaml"
 AXES2 = ROOT / "configs/bench/axes2-lockstep-virtual.yaml"
 AXES2_RT = "configs/bench/axes2-realtime-netns.yaml"
-HANG_S = 300.0
 
 
 def _channel() -> str:
@@ -250,8 +249,9 @@ def test_contention_waits_out_every_lower_node_window_it_meets():
 
 # ------------------------------------------------------------------------------------------ lockstep isolation
 
-def _run_in_process(bench: dict) -> dict:
-    """Drive (a thread, every axis) and host (a tuner per axis) in this process: node -> ISE."""
+def _serve(bench: dict) -> tuple[dict, dict]:
+    """Drive (a thread, every axis) and host (a tuner per axis) in this process: (the hosts'
+    summary, node -> the emulator's Drive)."""
     drive, out = spawn_drive(bench, "", [], None)
     bus = open_bus(bench, host=True)
     try:
@@ -263,8 +263,14 @@ def _run_in_process(bench: dict) -> dict:
     finally:
         bus.shutdown()
         drive.join(HANG_S)
+    return s, out["drives"]
+
+
+def _run_in_process(bench: dict) -> dict:
+    """node -> ISE of a run with no miss and no frame lost."""
+    s, drives = _serve(bench)
     assert all(a["done"] and a["deadline_misses"] == 0 and a["frames"]["lost"] == 0 for a in s["axes"]), s
-    return {node: d.runner.ise for node, d in out["drives"].items()}
+    return {node: d.runner.ise for node, d in drives.items()}
 
 
 @pytest.mark.parametrize("exact", [True, False])
@@ -289,31 +295,6 @@ def test_each_axis_of_six_runs_bit_for_bit_as_it_runs_alone(exact):
 
 # ------------------------------------------------------------------------------------------ across processes
 
-def _netns_cmd(netns: str, *args: str) -> list[str]:
-    return [str(NETNS), "exec", netns, *args]
-
-
-def _popen(netns: str, *args: str) -> subprocess.Popen:
-    return subprocess.Popen(_netns_cmd(netns, *args), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            cwd=ROOT)
-
-
-def _wait_for_line(path: Path, needle: str) -> None:
-    t_end = time.monotonic() + HANG_S
-    while time.monotonic() < t_end:
-        if path.exists() and needle in path.read_text():
-            return
-        time.sleep(0.02)
-    raise AssertionError(f"no {needle!r} in {path}")
-
-
-def _stop(*procs: subprocess.Popen) -> None:
-    for p in procs:
-        if p.poll() is None:
-            p.kill()
-        p.communicate(timeout=HANG_S)
-
-
 def _firmware_sim(netns: str, log: Path, *extra: str) -> subprocess.Popen:
     return _popen(netns, str(BIN / "firmware-sim"), "--config", AXES2_RT, "--log", str(log), *extra)
 
@@ -322,13 +303,7 @@ def test_host_killed_every_axis_falls_back_and_keeps_regulating(netns, tmp_path)
     log = tmp_path / "drive.log"
     drive = _firmware_sim(netns, log, "--set", "link.watchdog_timeout_s=0.2")
     host = _popen(netns, str(BIN / "hil"), "bench", "--config", AXES2_RT, "--json")
-    try:
-        _wait_for_line(log, "start: real-time")
-        time.sleep(1.0)
-        host.send_signal(signal.SIGKILL)
-        out, err = drive.communicate(timeout=HANG_S)
-    finally:
-        _stop(host, drive)
+    out, err = kill_mid_run(log, drive, host, "host", 1.0)
     assert drive.returncode == 0, err
     s = json.loads(out.strip().splitlines()[-1])
     assert [a["node_id"] for a in s["axes"]] == [1, 2]
@@ -344,13 +319,7 @@ def test_drive_killed_the_host_stops_naming_the_silent_nodes(netns, tmp_path):
     log = tmp_path / "drive.log"
     drive = _firmware_sim(netns, log)
     host = _popen(netns, str(BIN / "hil"), "bench", "--config", AXES2_RT, "--json", "--set", "link.drive_timeout_s=1.0")
-    try:
-        _wait_for_line(log, "start: real-time")
-        time.sleep(0.5)
-        drive.send_signal(signal.SIGKILL)
-        out, err = host.communicate(timeout=HANG_S)
-    finally:
-        _stop(host, drive)
+    out, err = kill_mid_run(log, drive, host, "drive", 0.5)
     assert host.returncode == 1 and out == "", (out, err)
     assert "Traceback" not in err
     last = err.strip().splitlines()[-1]
@@ -362,12 +331,12 @@ def test_tune_nodes_picks_axes_and_a_missing_node_is_named_while_the_others_run(
     log = tmp_path / "drive.log"
     drive = _firmware_sim(netns, log, "--nodes", "1")
     try:
-        r = subprocess.run(_netns_cmd(netns, str(BIN / "hil"), "tune", "--config", AXES2_RT, "--nodes", "1,2",
+        r = subprocess.run(netns_cmd(netns, str(BIN / "hil"), "tune", "--config", AXES2_RT, "--nodes", "1,2",
                                       "--json", "--set", "link.attach_timeout_s=2.0"),
                            capture_output=True, text=True, timeout=HANG_S, cwd=ROOT)
         d_out, _ = drive.communicate(timeout=HANG_S)
     finally:
-        _stop(drive)
+        stop(drive)
     assert r.returncode == 1, r.stderr
     out = json.loads(r.stdout)
     one = [a for a in out["axes"] if a["node_id"] == 1][0]
@@ -440,20 +409,10 @@ def test_a_host_silence_puts_every_axis_in_fallback_within_its_timeout_and_each_
     at, length = 1.5, 0.15
     bench = load_bench(AXES2, [f"bus.channel={_channel()}", f"faults.host_to_drive.silence.at_s={at}",
                                f"faults.host_to_drive.silence.for_s={length}"])
-    drive, out = spawn_drive(bench, "", [], None)
-    bus = open_bus(bench, host=True)
-    try:
-        hosts = Hosts(bench, bus)
-        hosts.attach()
-        hosts.start()
-        hosts.run()
-        s = hosts.summary()
-    finally:
-        bus.shutdown()
-        drive.join(HANG_S)
+    s, drives = _serve(bench)
     dt, wd, period = 5e-6, bench["link"]["watchdog_timeout_s"], 5e-3
     assert s["done"] and s["faults"]["host_to_drive"]["silenced"] > 0
-    for node, d in out["drives"].items():
+    for node, d in drives.items():
         assert d.fallback_step is not None and not d.fallback, node      # fell back, and was cleared
         # the last host frame it heard: its last answer before the fallback (gains applied on arrival)
         heard = max(k for _seq, k, _kp, _ki in d.applied if k < d.fallback_step) * dt

@@ -23,29 +23,17 @@ from pathlib import Path
 
 import pytest
 import yaml
+from helpers import HANG_S, kill_mid_run, stop, wait_for_line
+from helpers import netns_popen as _popen
+from helpers import netns_run as _run
 
 from hil.config import load_bench
 
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
-NETNS = ROOT / "scripts" / "netns-bus.sh"
 LOCKSTEP = "configs/bench/lockstep-netns.yaml"
 REALTIME = "configs/bench/realtime-netns.yaml"
 DT = 5e-6
-HANG_S = 300.0      # a guard against a hung process, never a speed check
-
-
-def _cmd(netns: str, *args: str) -> list[str]:
-    return [str(NETNS), "exec", netns, *args]
-
-
-def _run(netns: str, *args: str, timeout: float = HANG_S) -> subprocess.CompletedProcess:
-    return subprocess.run(_cmd(netns, *args), capture_output=True, text=True, timeout=timeout, cwd=ROOT)
-
-
-def _popen(netns: str, *args: str) -> subprocess.Popen:
-    # `ip netns exec` execs the command: the child's pid is the command's, signals reach it
-    return subprocess.Popen(_cmd(netns, *args), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
 
 
 def _json(out: str) -> dict:
@@ -63,29 +51,11 @@ def _bench(netns: str, config: str, *sets: str) -> dict:
     return _json(r.stdout)
 
 
-def _wait_for_line(path: Path, needle: str, timeout: float = HANG_S) -> str:
-    t_end = time.monotonic() + timeout
-    while time.monotonic() < t_end:
-        if path.exists():
-            for line in path.read_text().splitlines():
-                if needle in line:
-                    return line
-        time.sleep(0.02)
-    raise AssertionError(f"no {needle!r} in {path} within {timeout} s:\n{path.read_text() if path.exists() else ''}")
-
-
 def _firmware_sim(netns: str, config: str, log: Path, *sets: str) -> subprocess.Popen:
     args = [str(BIN / "firmware-sim"), "--config", config, "--log", str(log)]
     for s in sets:
         args += ["--set", s]
     return _popen(netns, *args)
-
-
-def _stop(*procs: subprocess.Popen) -> None:
-    for p in procs:
-        if p.poll() is None:
-            p.kill()
-        p.communicate(timeout=HANG_S)
 
 
 # ------------------------------------------------------------------------------------------ lockstep
@@ -129,7 +99,7 @@ def test_realtime_run_over_the_netns_bus_completes_with_consistent_counters(netn
                  *(a for x in sets for a in ("--set", x)))
         d_out, d_err = drive.communicate(timeout=HANG_S)
     finally:
-        _stop(drive)
+        stop(drive)
     assert r.returncode == 0, r.stderr
     assert drive.returncode == 0, d_err
     out, d = _json(r.stdout), _json(d_out)
@@ -165,13 +135,7 @@ def test_host_killed_mid_run_drive_falls_back_and_keeps_regulating(netns, tmp_pa
     log = tmp_path / "drive.log"
     drive = _firmware_sim(netns, REALTIME, log, f"link.watchdog_timeout_s={WATCHDOG_S}")
     host = _popen(netns, str(BIN / "hil"), "bench", "--config", REALTIME, "--json")
-    try:
-        _wait_for_line(log, "start: real-time")
-        time.sleep(1.0)
-        host.send_signal(signal.SIGKILL)
-        out, err = drive.communicate(timeout=HANG_S)
-    finally:
-        _stop(host, drive)
+    out, err = kill_mid_run(log, drive, host, "host", 1.0)
     assert drive.returncode == 0, err
     s = _json(out)
     assert s["started"] and s["fallback"] is True and s["samples"] == 600_000
@@ -187,13 +151,7 @@ def test_drive_killed_mid_run_host_names_the_silence(netns, tmp_path):
     log = tmp_path / "drive.log"
     drive = _firmware_sim(netns, REALTIME, log)
     host = _popen(netns, str(BIN / "hil"), "bench", "--config", REALTIME, "--json", "--set", "link.drive_timeout_s=1.0")
-    try:
-        _wait_for_line(log, "start: real-time")
-        time.sleep(0.5)
-        drive.send_signal(signal.SIGKILL)
-        out, err = host.communicate(timeout=HANG_S)
-    finally:
-        _stop(host, drive)
+    out, err = kill_mid_run(log, drive, host, "drive", 0.5)
     assert host.returncode == 1, (out, err)
     assert out == ""
     lines = err.strip().splitlines()
@@ -209,13 +167,13 @@ def test_tune_stopped_with_sigint_prints_its_summary(netns, tmp_path):
     drive = _firmware_sim(netns, REALTIME, log)
     tune = _popen(netns, str(BIN / "hil"), "tune", "--config", REALTIME, "--json")
     try:
-        _wait_for_line(log, "start: real-time")
+        wait_for_line(log, "start: real-time")
         time.sleep(1.0)
         tune.send_signal(signal.SIGINT)
         out, err = tune.communicate(timeout=HANG_S)
         drive.communicate(timeout=HANG_S)     # the drive runs out its scenario (in fallback once the host is gone)
     finally:
-        _stop(tune, drive)
+        stop(tune, drive)
     assert tune.returncode == 0, err
     s = _json(out)
     assert s["stopped_by"] == "SIGINT"
@@ -265,7 +223,7 @@ def test_tune_refuses_a_stock_odrive(netns):
         assert fake.stdout.readline().strip() == "ready"
         r = _run(netns, str(BIN / "hil"), "tune", "--config", REALTIME, "--json")
     finally:
-        _stop(fake)
+        stop(fake)
     assert r.returncode == 3, (r.stdout, r.stderr)
     assert r.stdout == ""
     lines = r.stderr.strip().splitlines()

@@ -13,7 +13,7 @@ from pathlib import Path
 import can
 import numpy as np
 import pytest
-from mcap.writer import Writer
+from helpers import rewrite_record
 
 from hil.cli import main
 from hil.record.audit import audit
@@ -62,33 +62,15 @@ def test_simulate_record_replays_in_process(tmp_path, capsys):
     assert len(log.topic("/plant/trace")) == 4   # three 50 ms spans and the 1 ms overview
 
 
-def _rewrite(src: Path, dst: Path, edit) -> None:
-    """Copy a record message by message; edit(topic, obj) returns the object to write or None to drop it."""
-    log = read_log(src)
-    with open(dst, "wb") as f:
-        w = Writer(f)
-        w.start()
-        ch = {}
-        for topic, schema in CHANNELS.items():
-            sid = w.register_schema(schema["title"], "jsonschema", json.dumps(schema).encode())
-            ch[topic] = w.register_channel(topic, "json", sid)
-        for topic, items in log.messages.items():
-            for t, seq, obj in items:
-                obj = edit(topic, obj)
-                if obj is not None:
-                    w.add_message(ch[topic], log_time=t, data=json.dumps(obj).encode(), publish_time=t, sequence=seq)
-        w.finish()
-
-
 def test_untouched_copy_audits_clean(bench_log, tmp_path):
     dst = tmp_path / "copy.mcap"
-    _rewrite(bench_log, dst, lambda topic, obj: obj)
+    rewrite_record(bench_log, dst, lambda topic, obj: obj)
     assert audit(read_log(dst))["ok"]
 
 
 def test_audit_names_a_deleted_frame(bench_log, tmp_path):
     dst = tmp_path / "deleted.mcap"
-    _rewrite(bench_log, dst, lambda topic, obj: None if topic == "/can/frames" and obj["direction"] == "rx"
+    rewrite_record(bench_log, dst, lambda topic, obj: None if topic == "/can/frames" and obj["direction"] == "rx"
              and obj["counter"] == 500 else obj)
     a = audit(read_log(dst))
     assert not a["ok"] and a["gaps"] == 1
@@ -106,7 +88,7 @@ def test_audit_names_an_altered_gains_payload(bench_log, tmp_path):
             obj = dict(obj, data=list(bytes.fromhex("0000484300004843")))   # kp = ki = 200.0
         return obj
 
-    _rewrite(bench_log, dst, edit)
+    rewrite_record(bench_log, dst, edit)
     a = audit(read_log(dst))
     assert not a["ok"]
     assert any(f"tx frame {state['counter']} carries kp=200.0" in p for p in a["problems"])
@@ -123,7 +105,7 @@ def test_audit_names_a_dropped_acknowledgement(bench_log, tmp_path):
                 return None
         return obj
 
-    _rewrite(bench_log, dst, edit)
+    rewrite_record(bench_log, dst, edit)
     a = audit(read_log(dst))
     assert not a["ok"] and a["unacked"] == 1
     assert any("gains seq 99" in p and "never acknowledged" in p for p in a["problems"])
@@ -213,7 +195,7 @@ def test_compensated_run_replays_with_its_lead_and_not_without(tmp_path):
             obj = dict(obj, link=dict(obj["link"], latency_compensation="none"))
         return obj
 
-    _rewrite(path, flipped, edit)
+    rewrite_record(path, flipped, edit)
     r = replay(read_log(flipped))
     # the first cycle whose lead and horizon (2.65 + 5 ms) reach the reference step at 1 s: t = 0.99505 s
     assert r["mismatches"] > 0 and r["first_mismatch"]["index"] == 199

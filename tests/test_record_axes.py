@@ -17,13 +17,12 @@ from pathlib import Path
 
 import cantools
 import pytest
-from mcap.writer import Writer
+from helpers import rewrite_record
 
 from hil.cli import main
 from hil.record.audit import audit
 from hil.record.reader import read_log
 from hil.record.replay import replay
-from hil.record.schemas import CHANNELS
 
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
@@ -48,24 +47,6 @@ def _bench(tmp_path_factory, name: str) -> tuple[Path, dict]:
 def records(tmp_path_factory) -> dict:
     """name -> (record path, the bench's --json summary), both configs run once for the module."""
     return {name: _bench(tmp_path_factory, name) for name in CONFIGS}
-
-
-def _rewrite(src: Path, dst: Path, edit) -> None:
-    """Copy a record message by message; edit(topic, obj) returns the object to write or None."""
-    log = read_log(src)
-    with open(dst, "wb") as f:
-        w = Writer(f)
-        w.start()
-        ch = {}
-        for topic, schema in CHANNELS.items():
-            sid = w.register_schema(schema["title"], "jsonschema", json.dumps(schema).encode())
-            ch[topic] = w.register_channel(topic, "json", sid)
-        for topic, items in log.messages.items():
-            for t, seq, obj in items:
-                obj = edit(topic, obj)
-                if obj is not None:
-                    w.add_message(ch[topic], log_time=t, data=json.dumps(obj).encode(), publish_time=t, sequence=seq)
-        w.finish()
 
 
 def f32(x: float) -> float:
@@ -137,11 +118,11 @@ def test_cycles_without_node_are_the_config_nodes(records, tmp_path):
         return edit
 
     first = tmp_path / "first.mcap"
-    _rewrite(path, first, strip(1))
+    rewrite_record(path, first, strip(1))
     log = read_log(first)
     assert audit(log)["ok"] and replay(log)["mismatches"] == 0
     second = tmp_path / "second.mcap"
-    _rewrite(path, second, strip(2))
+    rewrite_record(path, second, strip(2))
     log = read_log(second)
     a = audit(log)
     assert not a["ok"] and not a["axes"][0]["ok"]
@@ -163,7 +144,7 @@ def test_one_axis_with_altered_cycle_gains_fails_alone(records, name, tmp_path, 
             obj = dict(obj, gains=[obj["gains"][0] * 1.5 + 1.0, obj["gains"][1]])
         return obj
 
-    _rewrite(path, altered, edit)
+    rewrite_record(path, altered, edit)
     assert state["n"] == 5
     a = audit(read_log(altered))
     assert not a["ok"] and a["problem_count"] == 5
