@@ -23,6 +23,7 @@ demo: $(STAMP)
 	$(BIN)/hil audit $(DEMO)/run.mcap
 	$(BIN)/hil replay $(DEMO)/run.mcap
 	$(BIN)/hil report $(DEMO)/run.mcap --out $(DEMO)/report
+	$(BIN)/hil bench --config configs/bench/arm6-lockstep-fd.yaml --spawn-drive
 	@echo "record: $(DEMO)/run.mcap   report: $(DEMO)/report/summary.md (PNG plots beside it)"
 
 # The SocketCAN tests (pytest -m socketcan) run natively when vcan0 exists, else inside the vcan VM
