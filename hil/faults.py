@@ -75,6 +75,9 @@ def active(faults: dict | None) -> bool:
     return b["rate_hz"] > 0 and b["for_s"] > 0
 
 
+EVENTS_KEPT = 10_000
+
+
 class FaultBus(can.BusABC):
     """Any python-can bus (`bus`: its can.Bus arguments) with the faults of a validated or raw
     `faults` section (hil.config.FAULTS). on_fault: optional callback(event dict) per fault."""
@@ -93,7 +96,9 @@ class FaultBus(can.BusABC):
         self.lockstep = lockstep
         self.bitrate = bitrate
         self.counts = {d: collections.Counter() for d in DIRECTIONS}
-        self.events: list[dict] = []
+        # the latest faults (a long `hil tune` must not grow without bound); the record keeps
+        # every one of them through on_fault, and counts has them all by kind
+        self.events: collections.deque[dict] = collections.deque(maxlen=EVENTS_KEPT)
         self.on_fault = None
         self._t0 = time.monotonic()
         self.clock = self._wall_clock
