@@ -37,7 +37,7 @@ def capture_window(condition: str, at_s: float, seed: int = 1):
     from firmware_sim.plant import N_TRACE, advance_bldc, measure_bldc
     from firmware_sim.scenario import Plant
     from hil.config import build_run
-    from hil.simulate import tuning_steps
+    from hil.protocol.schedule import tuning_steps
     from hil.tuner.catscg import Catscg
     from hil.tuner.costs import ID_HEADER
 

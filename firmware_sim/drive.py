@@ -4,7 +4,7 @@ Each tuning instant has a capture sample, where the drive sends its capture wind
 effect sample, the modelled arrival of the answer (window and answer frames at the configured
 bitrate plus the host allowance); with link.gains_take_effect = at_instant the window is taken
 that latency before the instant, so the gains take effect at the instant itself
-(firmware_sim.runner.cycle_schedule). Lockstep: simulated time advances only as the protocol
+(hil.protocol.schedule.cycle_schedule). Lockstep: simulated time advances only as the protocol
 allows; the drive simulates on to the effect sample, waits there for the host's Cycle_Done and
 applies the new gains at exactly that sample. Real time: the drive paces simulated time to the
 wall clock and never waits; gains that arrive before their effect sample are held until it,
@@ -26,11 +26,12 @@ from collections import deque
 import can
 import numpy as np
 
-from firmware_sim.runner import PlantRunner, cycle_schedule, tuning_steps
+from firmware_sim.runner import PlantRunner
 from hil.faults import active as fault_layer_active
 from hil.faults import fault_latency_steps
 from hil.protocol import codec as P
 from hil.protocol.budget import answer_latency_steps
+from hil.protocol.schedule import cycle_schedule, tuning_steps
 
 log = logging.getLogger("firmware_sim")
 TWO_PI = 2.0 * math.pi

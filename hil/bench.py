@@ -23,6 +23,7 @@ from hil.faults import active as faults_active
 from hil.link import DriveLink, DriveLost
 from hil.protocol import codec as P
 from hil.protocol.budget import answer_latency_steps
+from hil.protocol.schedule import tuning_steps
 from hil.simulate import cycle_stats
 from hil.tuner.catscg import Catscg, Cycle
 
@@ -148,8 +149,7 @@ class Host:
             self.faults.start_clock()
             if self.bench["time_mode"] == "lockstep":   # the delays the drive models, per window
                 n_steps = round(self.bench["run"]["scenario"]["duration_s"] / self.dt)
-                first = round(self.tcfg["first_tuning_s"] / self.dt)
-                n = len(range(first, n_steps, self.period_steps))   # tuning instants (the drive's windows)
+                n = len(tuning_steps(self.tcfg, n_steps))   # tuning instants (the drive's windows)
                 self.modelled_extra = fault_latency_steps(self.bench["faults"], n, self.dt)
         self.t_start = time.perf_counter()
         self.cpu_start = time.process_time()

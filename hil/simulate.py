@@ -3,7 +3,7 @@
 Tuning instants are k_l = first + l * period (in samples). At k_l the tuner sees the window of
 the n_w steps before it and the measurement at k_l, and its gains take effect at once. With a
 modelled latency (latency_steps, as the CAN bench has) each window is taken at its capture sample
-and its gains take effect latency_steps later (firmware_sim.runner.cycle_schedule).
+and its gains take effect latency_steps later (hil.protocol.schedule.cycle_schedule).
 """
 
 from __future__ import annotations
@@ -13,7 +13,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from firmware_sim.runner import PlantRunner, cycle_schedule, tuning_steps
+from firmware_sim.runner import PlantRunner
+from hil.protocol.schedule import cycle_schedule, tuning_steps
 from hil.tuner.catscg import Catscg, Cycle
 
 

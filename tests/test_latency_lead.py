@@ -8,11 +8,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from firmware_sim.runner import cycle_schedule, tuning_steps
 from hil.bench import tuner_lead
 from hil.config import ConfigError, build_run, load_bench
 from hil.models import bldc
 from hil.protocol.budget import answer_latency_steps
+from hil.protocol.schedule import cycle_schedule, tuning_steps
 from hil.simulate import run_closed_loop
 from hil.tuner.catscg import TRANSIENT_ERROR_RAD_S, Catscg
 from hil.tuner.costs import prediction_lead, steady_load
