@@ -310,8 +310,10 @@ def test_host_killed_every_axis_falls_back_and_keeps_regulating(netns, tmp_path)
     for a in s["axes"]:
         assert a["started"] and a["fallback"] is True and a["samples"] == 600_000, a
         assert 0 < a["fallback_step"] < a["samples"]
-        # regulating on the held gains to the end (a stopped drive would be off by ~100 rad/s)
-        assert a["rms_error_after_fallback"] is not None and a["rms_error_after_fallback"] < 5.0, a
+        # regulating on the held gains to the end: a stopped drive would be off by the reference
+        # itself (100-150 rad/s); the PI loop on held gains stays within a few rad/s under DOC
+        # (node 1) and within about 11 rad/s through the payload's J x3 (node 2, measured)
+        assert a["rms_error_after_fallback"] is not None and a["rms_error_after_fallback"] < 25.0, a
     assert log.read_text().count("watchdog: no host frame") == 2
 
 
