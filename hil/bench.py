@@ -156,34 +156,12 @@ class Host:
         self.steal_start = cpu_steal_s()
 
     def run(self, stop: threading.Event | None = None, require_windows_s: float | None = None) -> HostResult:
-        """Serve the drive until its scenario ends (or `stop` is set). Raises DriveLost, NotABenchDrive."""
-        res = self.result
-        drive_timeout = self.link_cfg["drive_timeout_s"]
-        t_attach = time.monotonic()
-        try:
-            while not (stop is not None and stop.is_set()):
-                f = self.link.recv(0.05)
-                now = time.monotonic()
-                if f is None:
-                    if now - self.link.last_rx_wall > drive_timeout:
-                        if self._scenario_over():
-                            log.warning("the drive fell silent after the last window of its scenario: its "
-                                        "end-of-run heartbeats were lost; the run is over")
-                            res.done = True
-                            break
-                        raise DriveLost(f"drive at node {self.bench['node_id']} silent for more than "
-                                        f"{drive_timeout} s (stopped or crashed?)")
-                    continue
-                if require_windows_s and res.windows == 0 and now - t_attach > require_windows_s:
-                    raise NotABenchDrive(
-                        f"the drive at node {self.bench['node_id']} answers heartbeats but sent no capture window "
-                        f"in {require_windows_s:.2f} s: it does not speak the hil-bench extensions (a stock ODrive?); "
-                        "not tuning on missing data")
-                if self._on_frame(f):
-                    break
-        finally:
-            self.link.stop_heartbeat()
-        return res
+        """Serve the drive until its scenario ends (or `stop` is set): hil.hosts.Hosts's loop,
+        for this one axis. Raises DriveLost, NotABenchDrive."""
+        from hil.hosts import Hosts  # (hil.hosts builds on this module)
+
+        Hosts(self.bench, self.link.bus, hosts={self.bench["node_id"]: self}).run(stop, require_windows_s)
+        return self.result
 
     def _on_frame(self, f: P.Frame) -> bool:
         """Act on one frame; True when the drive reports the end of its scenario."""

@@ -30,11 +30,12 @@ SUMMED = ("cycles", "windows", "deadline_misses", "late_effects", "unacked", "re
 class Hosts:
     """One Host per axis of a bench config (bench["axes"]), on one bus."""
 
-    def __init__(self, bench: dict, bus: can.BusABC, recorder=None):
+    def __init__(self, bench: dict, bus: can.BusABC, recorder=None, hosts: dict[int, Host] | None = None):
+        """hosts: the Host of each node, made already (default: one per axis of bench)."""
         self.bench = bench
         self.bus = bus
-        self.hosts: dict[int, Host] = {a["node_id"]: Host(axis_view(bench, a["node_id"]), bus, recorder=recorder)
-                                       for a in bench["axes"]}
+        self.hosts: dict[int, Host] = hosts if hosts is not None else {
+            a["node_id"]: Host(axis_view(bench, a["node_id"]), bus, recorder=recorder) for a in bench["axes"]}
         self.lost: dict[int, str] = {}     # node -> why it left the run (no heartbeat, silent, no windows)
         self.foreign = 0                   # frames of nodes no axis of ours has
         self.t_start: float | None = None
