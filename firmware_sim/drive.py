@@ -1,14 +1,15 @@
-"""The drive emulator's firmware loop: sample -> control -> telemetry -> handle frames.
+"""One emulated drive (an axis): sample -> control -> telemetry -> handle frames. The loops that
+advance it, alone or with other axes on one clock, are firmware_sim.axes's.
 
 Each tuning instant has a capture sample, where the drive sends its capture window, and an
 effect sample, the modelled arrival of the answer (window and answer frames at the configured
-bitrate plus the host allowance); with link.gains_take_effect = at_instant the window is taken
-that latency before the instant, so the gains take effect at the instant itself
-(hil.protocol.schedule.cycle_schedule). Lockstep: simulated time advances only as the protocol
-allows; the drive simulates on to the effect sample, waits there for the host's Cycle_Done and
-applies the new gains at exactly that sample. Real time: the drive paces simulated time to the
-wall clock and never waits; gains that arrive before their effect sample are held until it,
-later ones apply on arrival.
+bitrate, the host allowance, and the other axes' frames ahead of its own); with
+link.gains_take_effect = at_instant the window is taken that latency before the instant, so the
+gains take effect at the instant itself (hil.protocol.schedule.cycle_schedule). Lockstep:
+simulated time advances only as the protocol allows; the drive simulates on to the effect
+sample, waits there for the host's Cycle_Done and applies the new gains at exactly that sample.
+Real time: the drive paces simulated time to the wall clock and never waits; gains that arrive
+before their effect sample are held until it, later ones apply on arrival.
 
 Everything received is checked: unknown ids are counted, wrong lengths and NaN, infinite or
 out-of-bounds gains are rejected with an Error_Report and never applied. When the host falls
