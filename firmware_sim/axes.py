@@ -10,6 +10,7 @@ clock. One axis is the same loop with a list of one.
 
 from __future__ import annotations
 
+import heapq
 import logging
 import time
 from collections import deque
@@ -111,16 +112,20 @@ def run_lockstep(drives: list) -> None:
     """Every plant on one simulated clock, advanced to the next capture or effect sample of any
     axis (ties: captures first, then by node id). At a capture the axis sends its window; at an
     effect sample the clock waits for that axis's answer and applies its gains there."""
-    plans = {id(d): iter(d.schedule) for d in drives}
-    # (sample, 0 capture | 1 effect, node, drive, window seq)
-    events = []
-    for d in drives:
-        e = next(plans[id(d)], None)
+    by_node = {d.codec.node: d for d in drives}
+    plans = {node: iter(d.schedule) for node, d in by_node.items()}
+    events: list[tuple] = []   # heap of (sample, 0 capture | 1 effect, node, (capture, effect[, window seq]))
+
+    def plan_next(node: int) -> None:
+        e = next(plans[node], None)
         if e is not None:
-            events.append((e[0], 0, d.codec.node, d, e))
+            heapq.heappush(events, (e[0], 0, node, e))
+
+    for node in by_node:
+        plan_next(node)
     while events:
-        events.sort(key=lambda e: (e[0], e[1], e[2]))
-        k, kind, _node, d, entry = events.pop(0)
+        k, kind, node, entry = heapq.heappop(events)
+        d = by_node[node]
         for other in drives:
             other._advance_with_periodic(k)
         if kind == 0:
@@ -130,7 +135,7 @@ def run_lockstep(drives: list) -> None:
                 d._metrics_due()
                 seq = d.send_window()
                 d.awaited = seq   # its answer may come while the clock runs on to the modelled arrival
-                events.append((entry[1], 1, d.codec.node, d, (entry[0], entry[1], seq)))
+                heapq.heappush(events, (entry[1], 1, node, (entry[0], entry[1], seq)))
                 continue
         else:
             seq = entry[2]
@@ -140,9 +145,7 @@ def run_lockstep(drives: list) -> None:
                 d._apply_pending()
                 if d.runner.k - entry[0] > d.period_steps:
                     d.counters["deadline_misses"] += 1
-        e = next(plans[id(d)], None)
-        if e is not None:
-            events.append((e[0], 0, d.codec.node, d, e))
+        plan_next(node)
     end = max(d.runner.n_steps for d in drives)
     for d in drives:
         d._advance_with_periodic(end)
@@ -159,11 +162,11 @@ def run_realtime(drives: list) -> dict:
     dt = drives[0].dt
     chunk = max(1, round(link["chunk_s"] / dt))
     at_instant = link["gains_take_effect"] == "at_instant"
-    plans = {}
+    plans = {}   # node -> [its schedule, next capture sample, its effect sample] (-1: none left)
     for d in drives:
         d._warm_window()
         it = iter(d.schedule)
-        plans[id(d)] = [it, *next(it, (-1, -1))]
+        plans[d.codec.node] = [it, *next(it, (-1, -1))]
     t0 = time.monotonic()
     overruns = 0
     lag_s = 0.0
@@ -178,7 +181,7 @@ def run_realtime(drives: list) -> dict:
             d.poll(0.0)
             d.check_watchdog()
             r = d.runner
-            k_next = plans[id(d)][1]
+            k_next = plans[d.codec.node][1]
             target = min(target, k_next if k_next >= 0 else r.n_steps, r.n_steps)
             if d.pending is not None and d.hold_until is not None:
                 target = min(target, max(d.hold_until, r.k))
@@ -204,7 +207,7 @@ def run_realtime(drives: list) -> dict:
             r = d.runner
             if d.pending is not None and d.hold_until is not None and r.k >= d.hold_until:
                 d._apply_pending()      # held for its effect sample
-            plan = plans[id(d)]
+            plan = plans[d.codec.node]
             if r.k == plan[1]:
                 if d.state == P.CLOSED_LOOP:
                     d._metrics_due()

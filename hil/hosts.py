@@ -40,10 +40,6 @@ class Hosts:
         self.foreign = 0                   # frames of nodes no axis of ours has
         self.t_start: float | None = None
 
-    @property
-    def nodes(self) -> list[int]:
-        return list(self.hosts)
-
     def attach(self) -> None:
         """Wait for every node's heartbeat (link.attach_timeout_s); nodes that stay silent are
         reported and left out; DriveLost when none answers."""
@@ -93,7 +89,7 @@ class Hosts:
             while live and not (stop is not None and stop.is_set()):
                 m = self.bus.recv(0.05)
                 h = self._host_of(m)
-                if h is not None and h in live.values():
+                if h is not None and live.get(h.link.codec.node) is h:
                     f = h.link.accept(m)
                     if f is not None and h._on_frame(f):
                         live.pop(f.node)
@@ -131,7 +127,7 @@ class Hosts:
             return {**next(iter(per.values())), "axes": axes}
         ss = list(per.values())
         wall = time.perf_counter() - self.t_start if self.t_start else 0.0
-        cpu = sum(s["host"]["cpu_s"] for s in ss[:1])    # (one process: every Host measures the same CPU)
+        cpu = ss[0]["host"]["cpu_s"] if ss else 0.0    # (one process: every Host measures the same CPU)
         sim_s = max((s["sim_s"] for s in ss), default=0.0)
         busy = sum(h.link.busy_s for h in self.hosts.values())   # (each link counts its own node's frames)
         out = {

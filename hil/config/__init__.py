@@ -560,8 +560,7 @@ def _with_axes(bench: dict, axes: list[dict], file: str) -> dict:
         for a, off in zip(axes, auto, strict=True):
             if a["window_offset_s"] is None:
                 a["window_offset_s"] = off
-                tuner = a["run"]["tuner"]
-                tuner["first_tuning_s"] = round((tuner["first_tuning_s"] + off) / tuner["dt_s"]) * tuner["dt_s"]
+                _offset_instants(a["run"]["tuner"], off)
     for a in axes:
         tuner = a["run"]["tuner"]
         window_samples = round(tuner["window_s"] / tuner["dt_s"]) + 1
@@ -582,6 +581,11 @@ def _with_axes(bench: dict, axes: list[dict], file: str) -> dict:
     first = axes[0]
     return {**bench, "axes": axes, "run": first["run"], "node_id": first["node_id"],
             "contention_s": first["contention_s"], "window_offset_s": first["window_offset_s"]}
+
+
+def _offset_instants(tuner: dict, offset_s: float) -> None:
+    """Move a tuner's instants (first_tuning_s, in whole samples) by an axis's window offset (s)."""
+    tuner["first_tuning_s"] = round((tuner["first_tuning_s"] + offset_s) / tuner["dt_s"]) * tuner["dt_s"]
 
 
 def axis_view(bench: dict, node_id: int) -> dict:
@@ -677,7 +681,7 @@ def _axes(raw: dict, p: Path, file: str, run_sets, seed) -> list[dict]:
                                   f"must be under the period ({t['period_s']} s)")
             if off:
                 _check_ratio(file, f"axes[{i}].window_offset_s", off, t["dt_s"], "window_offset_s")
-            t["first_tuning_s"] = round((t["first_tuning_s"] + off) / t["dt_s"]) * t["dt_s"]
+            _offset_instants(t, off)
         a["window_offset_s"] = off     # (None: staggered by _with_axes)
     return axes
 
