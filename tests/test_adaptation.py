@@ -27,13 +27,19 @@ def _run(sets, scenario="doc", seed=1):
     return run_closed_loop(build_run(scenario=scenario, seed=seed, tuner="catscg", sets=sets))
 
 
+OPTIONS_OFF = ["tuner.prediction.keep_margin=0", "tuner.prediction.keep_unless_better=0",
+               "tuner.prediction.load=identified", "tuner.identification.tau_L_max_Nm=0.05",
+               "tuner.prediction.gain_move_fraction=1", "tuner.prediction.transient_horizon_s=null",
+               "tuner.prediction.transient_dt_s=null"]
+
+
 def test_options_off_reproduce_the_old_default_bit_for_bit():
-    """keep_unless_better 0, keep_margin 0, load identified, tau_L <= 0.05 N m: the default tuner as it
-    was before these options (commit 815b41c: doc seed 1 ISE 28.094365131882142, summed chunk by
-    chunk; 28.09436513188381 since the plant sums its ISE on sample by sample across calls, 044fd04:
-    the same run), every cycle's gains the optimiser's, nothing evaluated beside them."""
-    r = _run(["tuner.prediction.keep_margin=0", "tuner.prediction.keep_unless_better=0",
-              "tuner.prediction.load=identified", "tuner.identification.tau_L_max_Nm=0.05"])
+    """keep_unless_better 0, keep_margin 0, load identified, tau_L <= 0.05 N m, gain_move_fraction 1,
+    no transient horizon: the default tuner as it was before these options (commit 815b41c: doc
+    seed 1 ISE 28.094365131882142, summed chunk by chunk; 28.09436513188381 since the plant sums its
+    ISE on sample by sample across calls, 044fd04: the same run), every cycle's gains the
+    optimiser's, nothing evaluated beside them."""
+    r = _run(OPTIONS_OFF)
     assert r.ise == 28.09436513188381
     assert all(c.extra == {} for c in r.cycles)
 
@@ -70,3 +76,60 @@ def test_steady_elite_carries_the_load_the_drive_holds():
     assert np.median(handed[(t > 0.1) & (t < 0.45)]) < 0.2
     unchanged = sum(n.theta_before == c.theta for c, n in zip(r.cycles, r.cycles[1:], strict=False))
     assert 0 < unchanged < len(r.cycles) // 2
+
+
+def test_gains_move_half_way_to_the_optimisers_unless_kept():
+    """gain_move_fraction 0.5 (the default): a set the keep rule lets through moves the gains half-way
+    from those in force to the optimiser's, bit for bit; a kept set moves nothing."""
+    r = _run([])
+    moved = kept = 0
+    for c in r.cycles:
+        if c.extra["kept"]:
+            assert c.gains == c.gains_before
+            kept += 1
+        else:
+            b, p = c.gains_before, c.extra["proposed"]
+            assert c.gains == [b[0] + 0.5 * (p[0] - b[0]), b[1] + 0.5 * (p[1] - b[1])]
+            moved += c.gains != c.gains_before
+    assert moved and kept
+
+
+def _cycle_before_step(sets, t_s=0.985):
+    """One tuning cycle of a fresh tuner at t_s on noc (reference 150 -> 100 rad/s at 1 s), the drive
+    settled under the initial gains."""
+    from firmware_sim.runner import PlantRunner
+    from hil.tuner.catscg import Catscg
+
+    cfg = build_run(scenario="noc", seed=1, sets=sets)
+    t = cfg["tuner"]
+    tuner = Catscg(cfg["motor"], t, cfg["seed"])
+    runner = PlantRunner(cfg["motor"], cfg["scenario"], t, cfg["seed"], window_steps=tuner.n_w)
+    k = round(t_s / t["dt_s"])
+    runner.advance_to(k)
+    states, u = runner.window()
+    return tuner.cycle(k, states, u, runner.reference_ahead(tuner.n_ref, tuner.pred_dt))
+
+
+def test_transient_horizon_sees_a_step_beyond_the_tuning_period():
+    """15 ms before the 1 s step: the 20 ms transient horizon predicts the 50 rad/s error after it;
+    the 5 ms horizon sees a settled drive and nothing of the step. No drive brakes faster than
+    a = km (u_max + ke w) / (R J) = 1.54e5 rad/s^2 (Table 3, 250 V, 150 rad/s, no inductance), so
+    the error costs at least e0^3 / (3 a) = 50^3 / 4.6e5 = 0.27 rad^2 s."""
+    long = _cycle_before_step([])
+    short = _cycle_before_step(["tuner.prediction.transient_horizon_s=null", "tuner.prediction.transient_dt_s=null"])
+    assert long.extra["transient"] is True and "transient" not in short.extra
+    assert long.pred_cost > 0.27
+    assert short.pred_cost < 0.01
+
+
+def test_transient_cycles_are_the_steps_and_their_settling():
+    """noc, default tuner: every cycle within 20 ms before a reference step predicts over the transient
+    horizon, and hardly any in the steady stretches (speed within 1 rad/s: noise is +-0.1 rad/s)."""
+    r = _run([], scenario="noc")
+    t = np.array([c.step for c in r.cycles]) * 5e-6
+    transient = np.array([c.extra["transient"] for c in r.cycles])
+    for step_s in (1.0, 2.0):
+        before = (t >= step_s - 0.02 + 1e-9) & (t < step_s)
+        assert before.sum() == 4 and transient[before].all()
+    steady = ((t > 0.3) & (t < 0.95)) | ((t > 1.3) & (t < 1.95)) | (t > 2.3)
+    assert transient[steady].mean() < 0.05

@@ -144,14 +144,16 @@ def test_default_tuner_is_the_period_horizon_reading_and_the_paper_literal_is_on
     assert (paper["horizon_s"], paper["prediction"]["constraint"], paper["prediction"]["dt_s"]) == (
         5e-5, "count", None)
     # gain changes that earn their keep (issue 13): the held load, a keep margin; the paper's loop has neither
-    assert (default["prediction"]["load"], default["prediction"]["keep_margin"],
-            default["identification"]["tau_L_max_Nm"]) == ("steady-elite", 1e-4, 2.0)
-    assert (paper["prediction"]["load"], paper["prediction"]["keep_margin"], paper["prediction"]["keep_unless_better"],
-            paper["identification"]["tau_L_max_Nm"]) == ("identified", 0.0, 0.0, 0.05)
+    own = ("load", "keep_margin", "gain_move_fraction", "transient_horizon_s", "transient_dt_s")
+    assert tuple(default["prediction"][k] for k in own) + (default["identification"]["tau_L_max_Nm"],) == (
+        "steady-elite", 2e-4, 0.5, 2e-2, 1e-4, 2.0)
+    assert tuple(paper["prediction"][k] for k in own) + (
+        paper["prediction"]["keep_unless_better"], paper["identification"]["tau_L_max_Nm"]) == (
+        "identified", 0.0, 1.0, None, None, 0.0, 0.05)
     # everything else is the paper's in both
     rest = {k for k in default if k not in ("horizon_s", "prediction", "identification")}
     assert {k: default[k] for k in rest} == {k: paper[k] for k in rest}
-    own = ("constraint", "dt_s", "load", "keep_margin")
+    own = ("constraint", "dt_s") + own
     assert {k: v for k, v in default["prediction"].items() if k not in own} == {
         k: v for k, v in paper["prediction"].items() if k not in own}
     assert {k: v for k, v in default["identification"].items() if k != "tau_L_max_Nm"} == {

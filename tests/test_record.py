@@ -197,8 +197,9 @@ def test_compensated_run_replays_with_its_lead_and_not_without(tmp_path):
 
     rewrite_record(path, flipped, edit)
     r = replay(read_log(flipped))
-    # the first cycle whose lead and horizon (2.65 + 5 ms) reach the reference step at 1 s: t = 0.99505 s
-    assert r["mismatches"] > 0 and r["first_mismatch"]["index"] == 199
+    # the first cycle whose lead and transient horizon (2.65 + 20 ms) reach the reference step at 1 s:
+    # t = 0.98005 s (cycle 196, the instants being 50 us + 5 ms l)
+    assert r["mismatches"] > 0 and r["first_mismatch"]["index"] == 196
 
 
 def test_windows_and_traces_are_exact_float64_in_the_record(tmp_path):

@@ -5,12 +5,19 @@
 # seed 1: ISE 25.93, paper mean 25.07; docs/interpretation.md). Its cycle takes 0.46 ms p50 and
 # 0.59-0.73 ms p99 on a 2-core x86 machine, so the bench configs give the host 0.8 ms.
 #
-# Gain changes that earn their keep (issue 13; docs/adaptation.md, seeds 1-30 on noc, doc, payload,
-# thermal, strong-drift): in steady state the prediction holds the load the drive holds (the
-# window's zero-acceleration load) and that load becomes the identification's elite, so the model
-# still carries it through a reference step (tau_L bound raised to 2 N m for it); the gains in
-# force are kept unless the new ones predict a cost lower by keep_margin (rad^2 s) over the same
-# 5 ms horizon with the same model. The paper's loop: load identified, keep_margin 0.
+# Gain changes that earn their keep (issue 13; docs/adaptation.md, seeds 1-30 and 31-60 on noc, doc,
+# payload, thermal, strong-drift):
+# - in steady state the prediction holds the load the drive holds (the window's zero-acceleration
+#   load), and that load becomes the identification's elite, so the model still carries it through
+#   a reference step (tau_L bound raised to 2 N m for it);
+# - the gains in force are kept unless the optimiser's predict a cost lower by keep_margin
+#   (rad^2 s) over the same horizon with the same model; otherwise the gains move half-way to
+#   them (gain_move_fraction): one cycle's model, fitted on 50 us of noisy samples, no longer
+#   throws the gains across their range;
+# - through a step (the reference changes within 20 ms, or the speed is still more than 1 rad/s
+#   off) the prediction looks 20 ms ahead at 100 us steps, the same 200 steps as the 5 ms horizon
+#   at 25 us: it sees the whole ~10 ms saturated transient and the exit from it.
+# The paper's loop: load identified, keep_margin 0, gain_move_fraction 1, no transient horizon.
 extends: catscg-paper
 horizon_s: 5.0e-3
 identification:
@@ -19,4 +26,7 @@ prediction:
   constraint: saturate
   dt_s: 2.5e-5
   load: steady-elite
-  keep_margin: 1.0e-4
+  keep_margin: 2.0e-4
+  gain_move_fraction: 0.5
+  transient_horizon_s: 2.0e-2
+  transient_dt_s: 1.0e-4

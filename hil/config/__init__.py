@@ -117,8 +117,12 @@ TUNER = Fields({
         "keep_unless_better": Number(min=0, max=1),   # hil.tuner.catscg.keeps; 0 = the paper's loop
         "keep_margin": NONNEG,                        # rad^2 s, with keep_unless_better
         "load": Choice("identified", "steady", "steady-elite"),       # steady: the load the drive holds (Catscg.cycle)
+        "gain_move_fraction": Number(gt=0, max=1),    # of the way to the optimiser's gains; 1 = the paper
+        "transient_horizon_s": Nullable(POS),         # the horizon through a step; null = horizon_s
+        "transient_dt_s": Nullable(POS),              # its integration step; null = prediction.dt_s
     }, defaults={"constraint": "count", "dt_s": None, "keep_unless_better": 0.0, "keep_margin": 0.0,
-                 "load": "identified"}),
+                 "load": "identified", "gain_move_fraction": 1.0, "transient_horizon_s": None,
+                 "transient_dt_s": None}),
     "optimizer": Fields({
         "NP": Number(min=4, integer=True), "Gmax": Number(min=1, integer=True),
         "CR": Number(min=0, max=1), "F": Number(min=0, max=2),
@@ -177,10 +181,10 @@ def _read_yaml(path: Path):
         raise ConfigError(str(path), "", f"not valid YAML{where}: {getattr(e, 'problem', e)}") from None
 
 
-def _check_ratio(file, path, value, dt, what):
+def _check_ratio(file, path, value, dt, what, of="dt_s"):
     n = value / dt
     if abs(n - round(n)) > 1e-6 * max(1.0, n) or round(n) < 1:
-        raise ConfigError(file, path, f"{what} ({value} s) must be a whole number >= 1 of dt_s ({dt} s)")
+        raise ConfigError(file, path, f"{what} ({value} s) must be a whole number >= 1 of {of} ({dt} s)")
 
 
 def validate_motor(raw, file="") -> dict:
@@ -236,7 +240,17 @@ def validate_tuner(raw, file="") -> dict:
     p = t["prediction"]
     if p["dt_s"] is not None:
         _check_ratio(file, "tuner.prediction.dt_s", p["dt_s"], dt, "prediction.dt_s")
-        _check_ratio(file, "tuner.horizon_s", t["horizon_s"], p["dt_s"], "horizon_s")
+        _check_ratio(file, "tuner.horizon_s", t["horizon_s"], p["dt_s"], "horizon_s", "prediction.dt_s")
+    pred_dt = p["dt_s"] or dt
+    if p["transient_dt_s"] is not None:
+        if p["transient_horizon_s"] is None:
+            raise ConfigError(file, "tuner.prediction.transient_dt_s",
+                              "needs transient_horizon_s (the horizon it steps)")
+        _check_ratio(file, "tuner.prediction.transient_dt_s", p["transient_dt_s"], pred_dt, "transient_dt_s",
+                     "the prediction's step")
+    if p["transient_horizon_s"] is not None:
+        _check_ratio(file, "tuner.prediction.transient_horizon_s", p["transient_horizon_s"],
+                     p["transient_dt_s"] or pred_dt, "transient_horizon_s", "its step")
     if p["u_min_V"] >= p["u_max_V"]:
         raise ConfigError(file, "tuner.prediction",
                           f"bounds inverted: u_min_V {p['u_min_V']} >= u_max_V {p['u_max_V']}")

@@ -89,6 +89,9 @@ TUNER_CYCLE = {
         "gains": {"type": "array", "description": "[kp V s/rad, ki V/rad]"}, "pred_cost": {"type": "number"},
         "pred_violations": {"type": "number"}, "evaluations": {"type": "integer"},
         "id_us": {"type": "number"}, "pred_us": {"type": "number"},
+        "extra": {"type": "object", "description": "the tuner's reasons, where its options are on: proposed "
+                  "(the optimiser's gains before gain_move_fraction), current_cost (rad^2 s: the gains in "
+                  "force, predicted), kept, transient (the prediction ran over transient_horizon_s)"},
     },
 }
 

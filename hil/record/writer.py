@@ -109,6 +109,7 @@ class Recorder:
             "gains_before": cycle.gains_before, "theta": cycle.theta, "id_cost": cycle.id_cost,
             "gains": cycle.gains, "pred_cost": cycle.pred_cost, "pred_violations": cycle.pred_violations,
             "evaluations": cycle.evaluations, "id_us": cycle.id_us, "pred_us": cycle.pred_us,
+            "extra": cycle.extra,   # the tuner's reasons: proposed gains, kept, transient horizon
         }
         states, shape = array_bytes(window.states)
         self._pending.append(("cycle", time.time_ns(), obj, states, shape, array_bytes(window.u)[0]))

@@ -92,7 +92,6 @@ class Catscg:
         self.pred_dt = tuner["prediction"]["dt_s"] or self.dt
         self.n_f = round(tuner["horizon_s"] / self.pred_dt)
         self.n_lead = round(lead_s / self.pred_dt)
-        self.n_ref = self.n_lead + self.n_f   # reference points a cycle takes, spaced pred_dt
         default = STRATEGY_OPTIMIZERS[tuner["strategy"]]
         self.identifier = tuner["identifier"] or default
         self.predictor = tuner["predictor"] or default
@@ -100,6 +99,18 @@ class Catscg:
         self.hyper_id = hyper_vector(self.identifier, opt)
         self.hyper_pred = hyper_vector(self.predictor, opt)
         ident, pred = tuner["identification"], tuner["prediction"]
+        # through a step (the reference changes within transient_horizon_s, or the speed still
+        # settles) the prediction looks transient_horizon_s ahead, integrated every
+        # transient_every-th reference point: the 5 ms horizon sees only the saturated part of a
+        # ~10 ms step (docs/adaptation.md). 0: the horizon is always horizon_s (the paper's loop)
+        self.transient_every = round((pred.get("transient_dt_s") or self.pred_dt) / self.pred_dt)
+        th_s = pred.get("transient_horizon_s")
+        self.n_f_transient = round(th_s / (self.transient_every * self.pred_dt)) if th_s else 0
+        # reference points a cycle takes, spaced pred_dt: the lead, then the longer horizon
+        self.n_ref = self.n_lead + max(self.n_f, self.n_f_transient * self.transient_every)
+        # each cycle the gains move this fraction of the way from those in force to the
+        # optimiser's (1: the paper's loop, take them): one cycle's model and noise move them half-way
+        self.gain_move = float(pred.get("gain_move_fraction", 1.0))
         nominal, self.id_lo, self.id_hi = theta_bounds(motor, ident)
         self.theta = nominal if ident["initial"] == "nominal" else 0.5 * (self.id_lo + self.id_hi)
         self.gains = np.array([tuner["initial_gains"]["kp"], tuner["initial_gains"]["ki"]], dtype=np.float64)
@@ -123,7 +134,7 @@ class Catscg:
         self.steady_load = pred.get("load", "identified") in ("steady", "steady-elite")
         # "steady-elite": that load also becomes the identification's elite (clipped to its bounds)
         self.steady_elite = pred.get("load", "identified") == "steady-elite"
-        self._ctx_pred = np.zeros(PRED_HEADER + self.n_theta + self.n_state + self.n_f)
+        self._ctx_pred = np.zeros(PRED_HEADER + self.n_theta + self.n_state + max(self.n_f, self.n_f_transient))
         self._ctx_pred[:PRED_HEADER] = [pp, self.pred_dt, self.n_f, pred["u_min_V"], pred["u_max_V"], cmode]
         self._warm_up()
 
@@ -179,19 +190,29 @@ class Catscg:
                 th = th.copy()   # steady before a step: the lead holds the load the drive holds
                 th[self._load_index] = self._steady_load(th, states, h[0])
             x0 = self._lead(th, np.ascontiguousarray(x0), self.gains, np.ascontiguousarray(ref[:self.n_lead]),
-                            h[0], h[1], h[3], h[4], h[5])
+                            h[0], self.pred_dt, h[3], h[4], h[5])
         p[PRED_HEADER + nt:PRED_HEADER + nt + ns] = x0
-        p[PRED_HEADER + nt + ns:] = ref[self.n_lead:]   # (lead skipped: the reference is constant anyway)
+        ahead = ref[self.n_lead:]   # (lead skipped: the reference is constant anyway)
+        transient = self.n_f_transient > 0 and bool(ahead.max() != ahead.min() or _settling(ref, x0))
+        if transient:
+            ahead, p[1], p[2] = ahead[::self.transient_every][:self.n_f_transient], \
+                self.pred_dt * self.transient_every, self.n_f_transient
+        else:
+            ahead, p[1], p[2] = ahead[:self.n_f], self.pred_dt, self.n_f
+        p[PRED_HEADER + nt + ns:PRED_HEADER + nt + ns + ahead.size] = ahead
         pred = minimize(self.predictor, self.pred_kind, p, self.k_lo, self.k_hi,
                         self.hyper_pred, self.state, elite=self.gains)
-        gains, extra = pred.x, {}
+        gains, extra = pred.x, ({"transient": transient} if self.n_f_transient else {})
+        if self.gain_move < 1.0:
+            extra["proposed"] = gains.tolist()   # the optimiser's, before the move
+            gains = self.gains + self.gain_move * (gains - self.gains)
         if self.keep_unless_better > 0.0 or self.keep_margin > 0.0:
             # the gains in force, predicted over the same horizon with the same identified model
             cur_cost, cur_viol = evaluate(self._pred_kind_id, self.gains, p)
             kept = keeps(pred.cost, pred.violations, cur_cost, cur_viol, self.keep_unless_better, self.keep_margin)
             if kept:
                 gains = self.gains.copy()
-            extra = {"current_cost": float(cur_cost), "current_violations": float(cur_viol), "kept": kept}
+            extra.update(current_cost=float(cur_cost), current_violations=float(cur_viol), kept=kept)
         t2 = time.perf_counter_ns()
         self.theta = ident.x
         if self.steady_elite and th_pred is not ident.x:
