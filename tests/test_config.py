@@ -146,7 +146,7 @@ def test_default_tuner_is_the_period_horizon_reading_and_the_paper_literal_is_on
     # gain changes that earn their keep (issue 13): the held load, a keep margin; the paper's loop has neither
     own = ("load", "keep_margin", "gain_move_fraction", "transient_horizon_s", "transient_dt_s")
     assert tuple(default["prediction"][k] for k in own) + (default["identification"]["tau_L_max_Nm"],) == (
-        "steady-elite", 2e-4, 0.5, 2e-2, 1e-4, 2.0)
+        "steady-elite", 2e-4, 0.5, 2e-2, 1.25e-4, 2.0)
     assert tuple(paper["prediction"][k] for k in own) + (
         paper["prediction"]["keep_unless_better"], paper["identification"]["tau_L_max_Nm"]) == (
         "identified", 0.0, 1.0, None, None, 0.0, 0.05)

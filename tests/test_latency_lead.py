@@ -50,7 +50,7 @@ def test_tuner_takes_lead_plus_horizon_reference_and_its_gains_depend_on_the_lea
     cfg = build_run(None, tuner="catscg")
     plain = Catscg(cfg["motor"], cfg["tuner"], 1)
     led = Catscg(cfg["motor"], cfg["tuner"], 1, lead_s=2.5e-3)
-    # the reference reaches over the transient horizon (20 ms at 100 us: 800 points spaced 25 us),
+    # the reference reaches over the transient horizon (20 ms at 125 us: 800 points spaced 25 us),
     # after the lead (2.5 ms: 100 points)
     assert plain.n_ref == plain.n_f_transient * plain.transient_every == 800 and led.n_ref == 900
     states = np.tile([0.0, 100.0, 2.0, -1.0, 0.05], (plain.n_w + 1, 1))

@@ -15,8 +15,10 @@
 #   them (gain_move_fraction): one cycle's model, fitted on 50 us of noisy samples, no longer
 #   throws the gains across their range;
 # - through a step (the reference changes within 20 ms, or the speed is still more than 1 rad/s
-#   off) the prediction looks 20 ms ahead at 100 us steps, the same 200 steps as the 5 ms horizon
-#   at 25 us: it sees the whole ~10 ms saturated transient and the exit from it.
+#   off) the prediction looks 20 ms ahead at 125 us steps (160 steps, the 5 ms horizon takes 200
+#   at 25 us): it sees the whole saturated transient and the exit from it, and such a cycle costs
+#   no more than a steady one (p50 625 against 687 us; at 100 us steps 749 us, p99 939 us, above
+#   the bench's 0.8 ms host allowance; at 150 us the Euler steps lose the fast current mode).
 # The paper's loop: load identified, keep_margin 0, gain_move_fraction 1, no transient horizon.
 extends: catscg-paper
 horizon_s: 5.0e-3
@@ -29,4 +31,4 @@ prediction:
   keep_margin: 2.0e-4
   gain_move_fraction: 0.5
   transient_horizon_s: 2.0e-2
-  transient_dt_s: 1.0e-4
+  transient_dt_s: 1.25e-4
