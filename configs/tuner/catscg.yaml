@@ -2,7 +2,7 @@
 # chosen at t_l hold for the whole next period, so the predictive stage looks at that whole period
 # (5 ms) instead of the paper's 50 us; integrated at 25 us; u_hat saturated like the drive saturates
 # u. Everything else is the paper's (catscg-paper.yaml). It lands near the paper's Table 4 (NOC
-# seed 1: ISE 25.96, paper mean 25.07; seeds 1-30: NOC 26.04, DOC 27.43 against 25.07, 28.28;
+# seed 1: ISE 26.14, paper mean 25.07; seeds 1-30: NOC 26.04, DOC 27.43 against 25.07, 28.28;
 # docs/results-000.md). Its cycle takes 0.66 ms p50 and 0.72-0.73 ms p99 on a 2-vCPU AMD EPYC
 # (benchmarks/bench_simulate.py), so the bench configs give the host 0.8 ms.
 #
