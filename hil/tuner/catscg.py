@@ -109,7 +109,8 @@ class Catscg:
         # reference points a cycle takes, spaced pred_dt: the lead, then the longer horizon
         self.n_ref = self.n_lead + max(self.n_f, self.n_f_transient * self.transient_every)
         # each cycle the gains move this fraction of the way from those in force to the
-        # optimiser's (1: the paper's loop, take them): one cycle's model and noise move them half-way
+        # optimiser's (1: the paper's loop, take them); below 1 they follow the last few cycles'
+        # choices, not the scatter of one cycle's model fitted on 50 us of noisy samples
         self.gain_move = float(pred.get("gain_move_fraction", 1.0))
         nominal, self.id_lo, self.id_hi = theta_bounds(motor, ident)
         self.theta = nominal if ident["initial"] == "nominal" else 0.5 * (self.id_lo + self.id_hi)
@@ -158,7 +159,8 @@ class Catscg:
         states: (n_w+1, n_state) measured, ending at the tuning instant: bldc [theta, w, ia, ib,
         integral], dc [ia, w, integral];
         u: (n_w,) voltage (V) applied over each window step; ref: (n_ref,) reference (rad/s) at
-        the tuning instant and the points after it, spaced pred_dt (the lead, then the horizon).
+        the tuning instant and the points after it, spaced pred_dt (the lead, then the longer of
+        horizon_s and transient_horizon_s).
         """
         ns = self.n_state
         if states.shape != (self.n_w + 1, ns) or u.shape != (self.n_w,) or ref.shape != (self.n_ref,):
