@@ -60,6 +60,10 @@ def test_simulate_record_replays_in_process(tmp_path, capsys):
     assert replay(log)["mismatches"] == 0 and replay(log)["cycles"] == 600
     assert audit(log)["ok"]
     assert len(log.topic("/plant/trace")) == 4   # three 50 ms spans and the 1 ms overview
+    # each decision's reasons: the optimiser's proposal, the keep rule's verdict, the horizon used
+    reasons = [c["extra"] for c in log.topic("/tuner/cycles")]
+    assert len(reasons) == 600 and all({"proposed", "kept", "current_cost", "transient"} <= set(e) for e in reasons)
+    assert 0 < sum(e["transient"] for e in reasons) < 600 and 0 < sum(e["kept"] for e in reasons) < 600
 
 
 def test_untouched_copy_audits_clean(bench_log, tmp_path):
