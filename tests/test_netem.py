@@ -52,6 +52,9 @@ def test_kernel_loss_on_the_netns_bus_is_seen_by_the_bench_and_the_run_completes
     dropped = _dropped(netns)
     assert dropped > 0                                   # the kernel did lose packets
     assert "faults" not in out                           # ... and not the bench's fault layer
-    assert out["done"] and out["sim_s"] == pytest.approx(1.0)
+    # the drive ran to its end; its final metrics frame may be one the kernel lost, and sim_s is
+    # then the end of the last window the host heard (seen in CI: 0.99209 s, the last tuning
+    # instant 0.99505 s less the 2.96 ms answer latency): within two periods of the end
+    assert out["done"] and 1.0 - 2 * 5e-3 <= out["sim_s"] <= 1.0
     assert out["frames"]["lost"] > 0 or out["incomplete_windows"] > 0
     assert out["cycles"] < 200     # of the 200 windows (fault-free: 200 cycles), the hurt ones were not tuned on
