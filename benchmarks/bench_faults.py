@@ -102,7 +102,7 @@ def _observe() -> None:
     """Wrap (call through) Drive.__init__, Drive.enter_fallback, Drive._on_clear_errors and
     Host.__init__ so that a run's drive and host tell what happened when, in simulated samples."""
     from firmware_sim.drive import Drive
-    from hil import bench
+    from hil.host import axis as bench
 
     enter, clear, drive_init = Drive.enter_fallback, Drive._on_clear_errors, Drive.__init__
     host_init = bench.Host.__init__

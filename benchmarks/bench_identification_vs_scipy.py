@@ -37,9 +37,9 @@ def capture_window(condition: str, at_s: float, seed: int = 1):
     from firmware_sim.plant import N_TRACE, advance_bldc, measure_bldc
     from firmware_sim.scenario import Plant
     from hil.config import build_run
+    from hil.objectives.catscg_bldc import ID_HEADER
     from hil.protocol.schedule import tuning_steps
     from hil.tuner.catscg import Catscg
-    from hil.tuner.costs import ID_HEADER
 
     cfg = build_run(scenario=condition, seed=seed)
     motor, scen, tcfg = cfg["motor"], cfg["scenario"], cfg["tuner"]
@@ -84,8 +84,8 @@ def main() -> int:
 
     from scipy.optimize import differential_evolution
 
+    from hil.objectives.dispatch import KINDS, evaluate, evaluate_batch
     from hil.optim import OptimizerState, hyper_vector, minimize
-    from hil.optim.problems import KINDS, evaluate, evaluate_batch
 
     ctx, lo, hi, elite, step, opt = capture_window(a.condition, a.at)
     kind = KINDS["bldc_identification"]

@@ -41,7 +41,7 @@ def one_simulate(record: Path | None) -> dict:
 
     from hil.config import build_run
     from hil.record.writer import Recorder
-    from hil.simulate import run_closed_loop
+    from hil.runs.simulate import run_closed_loop
 
     cfg = build_run(None, scenario="doc")
     t0 = time.perf_counter()

@@ -33,7 +33,7 @@ CHILD = r"""
 import json, sys, time
 t0 = time.perf_counter()
 from hil.config import build_run
-from hil.simulate import run_closed_loop
+from hil.runs.simulate import run_closed_loop
 t1 = time.perf_counter()
 cfg = build_run(scenario=sys.argv[1], seed=1, tuner=sys.argv[2])
 walls = []
@@ -75,7 +75,7 @@ def main() -> int:
     a = ap.parse_args()
 
     from hil.config import build_run
-    from hil.simulate import run_closed_loop
+    from hil.runs.simulate import run_closed_loop
 
     cfg = build_run(scenario=a.condition, seed=1, tuner=a.tuner)
     goal_warm, goal_p99 = GOALS.get(a.tuner, GOAL_DEFAULT)

@@ -47,14 +47,17 @@ VARIANTS = {   # name -> bench --set overrides (None: hil simulate with these ru
 
 def _simulate(seed: int, scenario: str, tuner: str, sets: list[str]) -> float:
     from hil.config import build_run
-    from hil.simulate import run_closed_loop
+    from hil.runs.simulate import run_closed_loop
 
     return run_closed_loop(build_run(None, scenario=scenario, tuner=tuner, seed=seed, sets=sets)).ise
 
 
 def _bench(seed: int, scenario: str, tuner: str, sets: list[str], config: str = BENCH) -> float:
-    from hil.bench import Host, open_bus, spawn_drive
     from hil.config import load_bench
+    from hil.host.axes import run_one
+    from hil.host.axis import Host
+    from hil.host.drive_process import open_bus
+    from hil.runs.bench import spawn_drive
 
     sets = sets + [f"run.seed={seed}", f"run.scenario={scenario}", f"run.tuner={tuner}"]
     bench = load_bench(config, sets)
@@ -64,7 +67,7 @@ def _bench(seed: int, scenario: str, tuner: str, sets: list[str], config: str = 
         drive, _ = spawn_drive(bench, config, sets, None)
         host.attach()
         host.start()
-        host.run()
+        run_one(host)
         drive.join(10)
         return host.summary()["ise"]
     finally:

@@ -34,7 +34,7 @@ def _probe(seconds: float, over_ms: float, out) -> None:
 
 def stalls(seconds: float = 3.0, processes: int = 2, over_ms: float = 3.0) -> dict:
     """Gaps seen by `processes` busy loops running together for `seconds` (see module doc)."""
-    from hil.bench import cpu_steal_s
+    from hil.sysinfo import cpu_steal_s
 
     ctx = mp.get_context("spawn")
     q = ctx.Queue()

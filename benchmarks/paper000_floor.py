@@ -24,7 +24,7 @@ def main() -> int:
     ap.add_argument("--condition", default="noc")
     a = ap.parse_args()
     from hil.config import build_run
-    from hil.simulate import run_closed_loop
+    from hil.runs.simulate import run_closed_loop
 
     cfg = build_run(scenario=a.condition, tuner="catscg")
     grid = [0.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0, 150.0, 200.0]

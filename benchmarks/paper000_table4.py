@@ -26,7 +26,7 @@ PAPER_TABLE4 = {  # mean, std, min, max (paper 000, Table 4)
 def one(job):
     tuner, condition, strategy, seed = job
     from hil.config import build_run
-    from hil.simulate import run_closed_loop
+    from hil.runs.simulate import run_closed_loop
 
     cfg = build_run(scenario=condition, tuner=tuner, seed=seed)
     r = run_closed_loop(cfg, strategy=strategy).summary()

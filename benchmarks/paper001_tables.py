@@ -26,7 +26,11 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from hil.identify import (  # noqa: E402
+from hil.objectives import benchmarks as B  # noqa: E402
+from hil.objectives.dc_identification import criterion_of_params  # noqa: E402
+from hil.optim import OptimizerState, hyper_vector, minimize  # noqa: E402
+from hil.optim.coa import coa_hyper, minimize_staged  # noqa: E402
+from hil.runs.identify import (  # noqa: E402
     CASES,
     PARAM_NAMES,
     identify,
@@ -37,10 +41,6 @@ from hil.identify import (  # noqa: E402
     param_error,
     true_params,
 )
-from hil.optim import OptimizerState, hyper_vector, minimize  # noqa: E402
-from hil.optim import benchmarks as B  # noqa: E402
-from hil.optim.coa import coa_hyper, minimize_staged  # noqa: E402
-from hil.optim.dc_cost import criterion_of_params  # noqa: E402
 
 CTX = np.zeros(1)
 # Tables 7-9: (K1, Total Loops, Error %) per function and map

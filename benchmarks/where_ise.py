@@ -4,7 +4,7 @@
     python benchmarks/where_ise.py --condition doc --seeds 10 --set tuner.prediction.gain_move_fraction=1
     python benchmarks/where_ise.py --condition payload --kp 200 --ki 150 --bin-ms 5
 
-Runs the scenario in process (hil.simulate.run_closed_loop) for seeds 1..N, with the tuner (after
+Runs the scenario in process (hil.runs.simulate.run_closed_loop) for seeds 1..N, with the tuner (after
 any --set) and with fixed gains (--kp, --ki), and integrates (ref - w_true)^2 dt (rad^2/s) in bins
 of --bin-ms. Prints ONE JSON object: the machine, the means over the seeds of ise_after_startup
 for both, the difference from the first full bin after start-up on (rad^2/s), the --top bins whose
@@ -21,7 +21,7 @@ from multiprocessing import Pool
 import numpy as np
 
 from hil.config import build_run
-from hil.simulate import run_closed_loop
+from hil.runs.simulate import run_closed_loop
 from hil.sysinfo import machine
 
 

@@ -43,7 +43,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     from firmware_sim.axes import SharedBus, run_axes
     from firmware_sim.drive import Drive
-    from hil import rtsched
+    from hil.host import rtsched
 
     rtsched.apply(bench.get("realtime", {}).get("drive"), "drive", "firmware-sim")   # affinity, SCHED_FIFO, mlockall
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))

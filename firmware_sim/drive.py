@@ -28,8 +28,8 @@ import can
 import numpy as np
 
 from firmware_sim.runner import PlantRunner
-from hil.faults import active as fault_layer_active
-from hil.faults import fault_latency_steps
+from hil.bus.faults import active as fault_layer_active
+from hil.bus.faults import fault_latency_steps
 from hil.protocol import codec as P
 from hil.protocol.budget import answer_latency_steps
 from hil.protocol.schedule import cycle_schedule, tuning_steps

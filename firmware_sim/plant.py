@@ -19,7 +19,7 @@ import numpy as np
 
 from hil.models import bldc, dc
 from hil.models.pi import pi_control
-from hil.optim.rng import hash_uniform
+from hil.rng import hash_uniform
 
 TRACE_COLUMNS = ("theta_meas", "w_meas", "ia_meas", "ib_meas", "integral", "u", "w_true", "ref")
 N_TRACE = len(TRACE_COLUMNS)

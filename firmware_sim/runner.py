@@ -1,6 +1,6 @@
 """The drive's closed loop as an object: advance to a step, capture the window, switch gains.
 
-Shared by the emulator (firmware_sim.drive) and the in-process simulation (hil.simulate), so
+Shared by the emulator (firmware_sim.drive) and the in-process simulation (hil.runs.simulate), so
 both integrate the same plant through the same calls.
 """
 

@@ -36,3 +36,15 @@ def netns_problem() -> str | None:
     if r.returncode != 0:
         return f"`ip netns` is unavailable: {r.stderr.strip()}"
     return None
+
+
+def cpu_steal_s() -> float | None:
+    """CPU time (s, all CPUs) that the hypervisor gave to other guests since boot: the steal column
+    of Linux's /proc/stat. None where there is no such file. A real-time run on a virtual machine
+    can miss deadlines when it is stolen from, whatever the bench does."""
+    try:
+        with open("/proc/stat") as f:
+            fields = f.readline().split()
+        return int(fields[8]) / 100.0     # USER_HZ, 100 on Linux
+    except (OSError, IndexError, ValueError):
+        return None

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from hil.config import build_run
-from hil.simulate import run_closed_loop
+from hil.runs.simulate import run_closed_loop
 from hil.tuner.catscg import keeps
 
 

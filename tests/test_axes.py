@@ -25,11 +25,12 @@ from helpers import netns_popen as _popen
 
 from firmware_sim.axes import SharedBus, run_axes
 from firmware_sim.drive import Drive
-from hil.bench import open_bus, spawn_drive
 from hil.config import ConfigError, axis_view, build_run, load_bench, select_nodes
-from hil.hosts import Hosts
+from hil.host.axes import Hosts
+from hil.host.drive_process import open_bus
 from hil.protocol import codec as P
 from hil.protocol.budget import axes_contention_s, frame_time_s, frames_time_s, window_frames_spec
+from hil.runs.bench import spawn_drive
 
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent

@@ -16,11 +16,13 @@ import numpy as np
 import pytest
 
 from firmware_sim.drive import Drive
-from hil.bench import Host, cpu_steal_s
 from hil.cli import main
 from hil.config import load_bench
+from hil.host.axes import run_one
+from hil.host.axis import Host
 from hil.protocol import codec as P
-from hil.simulate import run_closed_loop
+from hil.runs.simulate import run_closed_loop
+from hil.sysinfo import cpu_steal_s
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = str(ROOT / "configs/bench/lockstep-virtual.yaml")
@@ -210,7 +212,7 @@ def test_clear_errors_leaves_fallback_and_tuning_resumes(watchdog_bench):
         host.link.send("Clear_Errors")
         host.link.start_heartbeat(watchdog_bench["link"]["host_heartbeat_period_s"])
         host.asm = P.WindowAssembler()   # the windows it ignored while silent are history
-        host.run()                       # the host tunes on to the end of the scenario
+        run_one(host)                       # the host tunes on to the end of the scenario
         s = drive.join()
     finally:
         bus.shutdown()

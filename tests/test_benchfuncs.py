@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from hil.optim import benchmarks as B
-from hil.optim.problems import KINDS, evaluate
+from hil.objectives import benchmarks as B
+from hil.objectives.dispatch import KINDS, evaluate
 
 CTX = np.zeros(1)
 

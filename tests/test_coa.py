@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 from scipy.optimize import dual_annealing
 
+from hil.objectives import benchmarks as B
+from hil.objectives.dispatch import evaluate
 from hil.optim import OPTIMIZERS, OptimizerState, hyper_vector, minimize
-from hil.optim import benchmarks as B
 from hil.optim.coa import coa_hyper, minimize_staged
 from hil.optim.matlab_ga import ga_hyper
-from hil.optim.problems import evaluate
 from hil.optim.sa import sa_hyper
 
 CTX = np.zeros(1)

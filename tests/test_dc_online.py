@@ -7,7 +7,7 @@ import pytest
 
 from hil.config import build_run
 from hil.models import dc
-from hil.simulate import run_closed_loop
+from hil.runs.simulate import run_closed_loop
 from hil.tuner.catscg import Catscg, theta_bounds
 
 
@@ -33,8 +33,8 @@ def test_dc_identification_cost_is_zero_at_the_true_model_on_a_clean_window():
     r.advance_to(20_000)
     states, u = r.window()
     tuner = Catscg(cfg["motor"], cfg["tuner"], 1)
-    from hil.optim.problems import KINDS, evaluate
-    from hil.tuner.costs import ID_HEADER
+    from hil.objectives.catscg_bldc import ID_HEADER
+    from hil.objectives.dispatch import KINDS, evaluate
 
     ctx = np.concatenate([[1.0, tuner.dt, tuner.n_w, 1.0], states.ravel(), u])
     assert ctx.size == ID_HEADER + 3 * 11 + 10

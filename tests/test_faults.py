@@ -1,4 +1,4 @@
-"""The fault layer (hil.faults): its faults on real python-can virtual buses, as a python-can
+"""The fault layer (hil.bus.faults): its faults on real python-can virtual buses, as a python-can
 interface of its own, and what the bench does under them in lockstep (the real drive, the real
 host, the real tuner): incomplete windows never tuned on, lost answers counted, repeated and
 reordered gains applied at most once and never after newer ones, a host silence or a flood that
@@ -18,10 +18,13 @@ import pytest
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
-from hil.bench import Host, open_bus, spawn_drive
+from hil.bus.faults import FaultBus
 from hil.config import ConfigError, load_bench
-from hil.faults import FaultBus
+from hil.host.axes import run_one
+from hil.host.axis import Host
+from hil.host.drive_process import open_bus
 from hil.protocol import codec as P
+from hil.runs.bench import spawn_drive
 
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
@@ -202,7 +205,7 @@ def _rig(*sets: str, record=None):
     try:
         host.attach()
         host.start()
-        host.run()
+        run_one(host)
         summary = host.summary()
     finally:
         bus.shutdown()

@@ -7,7 +7,9 @@ import pytest
 
 from hil.cli import main
 from hil.config import ConfigError
-from hil.identify import (
+from hil.models.dc import steady_state, step_response
+from hil.objectives.dc_identification import criterion_of_params
+from hil.runs.identify import (
     CASES,
     check_record,
     identify,
@@ -20,8 +22,6 @@ from hil.identify import (
     true_params,
     validate_settings,
 )
-from hil.models.dc import steady_state, step_response
-from hil.optim.dc_cost import criterion_of_params
 
 SETTINGS = load_settings()
 MOTOR = load_motor("dc")

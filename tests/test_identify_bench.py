@@ -7,7 +7,7 @@ import json
 import numpy as np
 
 from hil.cli import main
-from hil.identify import load_motor, load_settings, make_record
+from hil.runs.identify import load_motor, load_settings, make_record
 
 
 def _bench(capsys, *extra):
@@ -18,7 +18,7 @@ def _bench(capsys, *extra):
 def test_exact_bench_record_is_the_in_process_step_response(capsys, monkeypatch):
     """With float64 samples the drive's open-loop Euler run at its 5 us step is the step response itself."""
     captured = {}
-    import hil.identify as ident
+    import hil.runs.identify as ident
 
     real = ident.identify
 

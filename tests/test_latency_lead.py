@@ -8,15 +8,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hil.bench import tuner_lead
 from hil.config import ConfigError, build_run, load_bench
+from hil.host.axis import tuner_lead
 from hil.models import bldc
+from hil.objectives.catscg_bldc import prediction_lead, steady_load
+from hil.objectives.catscg_dc import dc_steady_load
 from hil.protocol.budget import answer_latency_steps
 from hil.protocol.schedule import cycle_schedule, tuning_steps
-from hil.simulate import run_closed_loop
+from hil.runs.simulate import run_closed_loop
 from hil.tuner.catscg import TRANSIENT_ERROR_RAD_S, Catscg
-from hil.tuner.costs import prediction_lead, steady_load
-from hil.tuner.dc_costs import dc_steady_load
 
 CONFIG = str(Path(__file__).resolve().parents[1] / "configs/bench/lockstep-virtual.yaml")
 
@@ -89,7 +89,10 @@ def test_in_process_latency_with_and_without_compensation_runs_600_cycles():
 
 def _bench(sets: list[str]):
     """Drive (thread) and host on a private virtual bus; returns (host, instants)."""
-    from hil.bench import Host, open_bus, spawn_drive
+    from hil.host.axes import run_one
+    from hil.host.axis import Host
+    from hil.host.drive_process import open_bus
+    from hil.runs.bench import spawn_drive
 
     bench = load_bench(CONFIG, [f"bus.channel=lead-{uuid.uuid4().hex[:8]}", "scenario.duration_s=0.3", *sets])
     bus = open_bus(bench)
@@ -98,7 +101,7 @@ def _bench(sets: list[str]):
         drive, _ = spawn_drive(bench, CONFIG, [], None)
         host.attach()
         host.start()
-        host.run()
+        run_one(host)
         drive.join(10)
     finally:
         bus.shutdown()

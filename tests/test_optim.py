@@ -17,7 +17,7 @@ from scipy import stats
 from hil.optim import OPTIMIZERS, OptimizerState, hyper_vector, minimize
 from hil.optim.chaos import LOZI_A, LOZI_B, LOZI_Z1_MAX, LOZI_Z1_MIN, lozi01, lozi_step, new_lozi_state
 from hil.optim.common import init_population, prefer
-from hil.optim.rng import hash_uniform, new_state, next_u64, randint, uniform
+from hil.rng import hash_uniform, new_state, next_u64, randint, uniform
 
 MASK = 2**64 - 1
 

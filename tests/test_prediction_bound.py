@@ -11,8 +11,8 @@ import pytest
 
 from hil.config import build_run
 from hil.models import bldc, dc
-from hil.tuner.costs import PRED_MODES, prediction_costs
-from hil.tuner.dc_costs import dc_prediction_costs
+from hil.objectives.catscg_bldc import PRED_MODES, prediction_costs
+from hil.objectives.catscg_dc import dc_prediction_costs
 
 N_F = 200
 

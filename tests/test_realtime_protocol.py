@@ -1,5 +1,5 @@
 """The real-time protocol, deterministically: the real drive (firmware_sim.drive.Drive, its own
-real-time loop) and the real host (hil.bench.Host, its CATSCG tuner and its counting) on python-can's
+real-time loop) and the real host (hil.host.axis.Host, its CATSCG tuner and its counting) on python-can's
 virtual bus, with the host's answers delayed by known numbers of samples.
 
 Nothing here depends on how fast the machine is. The drive runs its real-time loop, which paces
@@ -26,8 +26,8 @@ import numpy as np
 import pytest
 
 from firmware_sim.drive import Drive
-from hil.bench import Host
 from hil.config import LINK, load_bench
+from hil.host.axis import Host
 from hil.protocol import codec as P
 
 ROOT = Path(__file__).resolve().parents[1]

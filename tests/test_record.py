@@ -227,7 +227,7 @@ def test_windows_and_traces_are_exact_float64_in_the_record(tmp_path):
 def _feed(rec):
     """The same items to any recorder: frames both ways, a cycle, a trace, config and summary."""
     from hil.protocol import codec as P
-    from hil.simulate import _Window
+    from hil.runs.simulate import _Window
     from hil.tuner.catscg import Cycle
 
     codec = P.Codec(0)

@@ -1,4 +1,4 @@
-"""A rig's real-time settings (hil.rtsched, `realtime:` in bench configs): applied to the process
+"""A rig's real-time settings (hil.host.rtsched, `realtime:` in bench configs): applied to the process
 when the OS permits, else one line naming the setting and the OS error, and the run goes on."""
 
 from __future__ import annotations
@@ -13,9 +13,9 @@ from pathlib import Path
 
 import pytest
 
-from hil import rtsched
 from hil.cli import main
 from hil.config import ConfigError, load_bench
+from hil.host import rtsched
 
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
@@ -63,7 +63,7 @@ def test_defaults_are_off_and_apply_nothing():
 
 FIFO_AND_LOCK = r'''
 import json, os, sys
-from hil import rtsched
+from hil.host import rtsched
 out = rtsched.apply({"sched_fifo_priority": 1, "lock_memory": True}, "host", "probe")
 status = dict(line.split(":", 1) for line in open("/proc/self/status") if ":" in line)
 print(json.dumps({"out": out, "policy": os.sched_getscheduler(0), "fifo": os.SCHED_FIFO,

@@ -13,7 +13,7 @@ from firmware_sim.plant import drifted
 from firmware_sim.scenario import BLDC_PARAMS, Plant
 from hil.cli import main
 from hil.config import CONFIG_DIR, build_run, load_section
-from hil.simulate import run_closed_loop
+from hil.runs.simulate import run_closed_loop
 
 SCENARIOS = sorted(p.stem for p in (CONFIG_DIR / "scenarios").glob("*.yaml"))
 

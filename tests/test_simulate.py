@@ -115,7 +115,7 @@ def test_ise_after_startup_is_the_ise_less_the_start_up_from_the_trace(duration_
     """An adaptive run (the default tuner): the ISE before first_tuning_s + period_s, summed from
     the full-rate trace, plus ise_after_startup is the run's ISE; a run shorter than the first
     tuning period has nothing after start-up."""
-    from hil.simulate import run_closed_loop
+    from hil.runs.simulate import run_closed_loop
 
     cfg = build_run(seed=2, scenario="doc", sets=[f"scenario.duration_s={duration_s}"])
     r = run_closed_loop(cfg, decimate=1)

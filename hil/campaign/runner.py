@@ -288,7 +288,7 @@ def execute(job: dict) -> dict:
     rec = {k: job.get(k) for k in ("key", "hash", "variant", "strategy", "name", "condition", "seed", "gains")}
     rec["name"] = rec["name"] or rec["strategy"]
     try:
-        from hil.simulate import run_closed_loop
+        from hil.runs.simulate import run_closed_loop
 
         gains = tuple(job["gains"]) if job["gains"] is not None else None
         rec.update(run_closed_loop(job["cfg"], strategy=job["strategy"], gains=gains).summary())
@@ -304,7 +304,7 @@ def execute_recorded(job: dict, log_path: str, report_dir: str) -> dict:
     from hil.record.reader import read_log
     from hil.record.writer import Recorder
     from hil.report.plots import report
-    from hil.simulate import run_closed_loop
+    from hil.runs.simulate import run_closed_loop
 
     cfg = {**job["cfg"], "tuner": {**job["cfg"]["tuner"], "strategy": job["strategy"]}}
     rec = Recorder(log_path)
@@ -323,7 +323,7 @@ def speed_traces(camp: Campaign, cond: str, every: int = 20) -> dict:
     """{name: (t, w_true, ref)} of the first seed under `cond` for the first strategy (the adaptive
     run) and fixed-commissioned, every `every` samples (100 us), for the campaign's speed plot."""
     from firmware_sim.plant import TRACE_COLUMNS
-    from hil.simulate import run_closed_loop
+    from hil.runs.simulate import run_closed_loop
 
     seed = camp.seeds[0]
     first = camp.strategies[0]

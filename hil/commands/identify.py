@@ -59,7 +59,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _settings(args) -> dict:
-    from hil.identify import load_settings, validate_settings
+    from hil.runs.identify import load_settings, validate_settings
 
     s = load_settings(args.config)
     raw = {k: v for k, v in s.items()}
@@ -91,7 +91,7 @@ def _overrides(args) -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hil.identify import OPTIMIZER_NAMES, identify, load_motor, read_record
+    from hil.runs.identify import OPTIMIZER_NAMES, identify, load_motor, read_record
 
     if args.optimizer not in OPTIMIZER_NAMES:
         raise ValueError(f"unknown optimizer {args.optimizer!r}; known: {', '.join(OPTIMIZER_NAMES)}")
@@ -143,8 +143,10 @@ def run(args: argparse.Namespace) -> int:
 
 def _bench_record(args, settings: dict):
     """(t, ia, w, x0) captured from a drive over the bus, and what the bus carried."""
-    from hil.bench import capture_step, open_bus, spawn_drive
     from hil.config import load_bench
+    from hil.host.drive_process import open_bus
+    from hil.host.step_test import capture_step
+    from hil.runs.bench import spawn_drive
 
     bench = load_bench(args.bench, args.bench_sets)
     if bench["run"]["motor"]["kind"] != "dc":

@@ -70,8 +70,8 @@ def _hyper(args, n: int) -> np.ndarray:
 
 
 def _one(args, bench, hyper, seed: int) -> dict:
+    from hil.objectives.benchmarks import precision_index
     from hil.optim import OptimizerState, minimize
-    from hil.optim.benchmarks import precision_index
     from hil.optim.coa import minimize_staged
 
     lo, hi = bench.bounds(args.n)
@@ -92,7 +92,7 @@ def _one(args, bench, hyper, seed: int) -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hil.optim.benchmarks import get
+    from hil.objectives.benchmarks import get
 
     if args.optimizer not in OPTIMIZERS:
         raise ValueError(f"unknown optimizer {args.optimizer!r}; known: {', '.join(OPTIMIZERS)}")

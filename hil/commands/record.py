@@ -27,8 +27,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hil.bench import open_bus
     from hil.config import _bus_section
+    from hil.host.drive_process import open_bus
     from hil.record.writer import Recorder
 
     bus_cfg, _ = _bus_section(args.bus, None, args.bus)

@@ -37,7 +37,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _one(args, seed=None):
-    from hil.simulate import run_closed_loop  # imports numba kernels: keep --help fast
+    from hil.runs.simulate import run_closed_loop  # imports numba kernels: keep --help fast
 
     sets = list(args.sets)
     if args.identifier:

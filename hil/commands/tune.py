@@ -34,11 +34,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hil import rtsched
-    from hil.bench import NotABenchDrive, open_bus
     from hil.config import load_bench, parse_nodes
-    from hil.hosts import Hosts
-    from hil.link import DriveLost
+    from hil.host import rtsched
+    from hil.host.axes import Hosts
+    from hil.host.axis import NotABenchDrive
+    from hil.host.drive_process import open_bus
+    from hil.host.link import DriveLost
 
     nodes = [args.node_id] if args.node_id is not None else parse_nodes(args.nodes)
     bench = load_bench(args.config, list(args.sets), nodes=nodes)

@@ -431,7 +431,7 @@ LINK = Fields({
              "drive_timeout_s": 2.0, "chunk_s": 5.0e-4, "capture_every_s": 1.0e-3})
 DRIVE_LIMITS = Fields({"kp": Interval(NONNEG), "ki": Interval(NONNEG)},
                       defaults={"kp": [0.0, 200.0], "ki": [0.0, 200.0]})
-# realtime.drive / realtime.host: a Linux rig's real-time settings for each side (hil.rtsched), off by default
+# realtime.drive / realtime.host: a Linux rig's real-time settings for each side (hil.host.rtsched), off by default
 REALTIME_SIDE = Fields({"cpu_affinity": Nullable(Sequence(Number(min=0, integer=True))),
                         "sched_fifo_priority": Nullable(Number(min=1, max=99, integer=True)),
                         "lock_memory": Choice(True, False)},
@@ -454,7 +454,7 @@ class MessageRef(Spec):
 
 
 RATE = Number(min=0, max=1)
-# faults.drive_to_host / faults.host_to_drive: what the fault layer (hil.faults) does to the
+# faults.drive_to_host / faults.host_to_drive: what the fault layer (hil.bus.faults) does to the
 # frames of one direction; times in s of the run (simulated in lockstep, since the start in real time)
 FAULT_DIRECTION = Fields({
     "drop_rate": RATE, "drop_burst": Number(min=1, integer=True),

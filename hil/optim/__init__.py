@@ -13,10 +13,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hil.objectives.dispatch import KINDS
 from hil.optim import coa, de, ga, matlab_ga, pso, sa
 from hil.optim.chaos import new_lozi_state
-from hil.optim.problems import KINDS
-from hil.optim.rng import new_state
+from hil.optim.common import NO_ELITE
+from hil.rng import new_state
 
 
 @dataclass
@@ -80,9 +81,6 @@ OPTIMIZERS = {
     "ga": (matlab_ga.matlab_ga, lambda s: matlab_ga.ga_hyper(**(s.get("matlab_ga") or {}))),
     "sa": (sa.simulated_annealing, lambda s: sa.sa_hyper(**(s.get("sa") or {}))),
 }
-
-NO_ELITE = np.full(1, np.nan)
-
 
 def hyper_vector(method: str, settings: dict) -> np.ndarray:
     """Hyper-parameter vector of `method` from a settings mapping (NP, Gmax, CR, F, ga, pso)."""

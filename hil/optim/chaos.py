@@ -15,7 +15,7 @@ import math
 import numba as nb
 import numpy as np
 
-from hil.optim.rng import uniform
+from hil.rng import uniform
 
 LOZI_A = 1.7
 LOZI_B = 0.5

@@ -37,9 +37,10 @@ from dataclasses import dataclass, field
 import numba as nb
 import numpy as np
 
+from hil.objectives.dispatch import KINDS, evaluate
 from hil.optim.chaos import MAPS, chaos01, chaos_init, map_id
-from hil.optim.problems import evaluate
-from hil.optim.rng import uniform
+from hil.optim.common import NO_ELITE
+from hil.rng import uniform
 
 HYPER = ("waves", "K1", "K2", "K3", "map1", "map2", "map3", "eps", "delta", "amplifiers", "x0", "spacing",
          "max_evals", "follow", "raw_start")
@@ -288,9 +289,6 @@ class StagedResult:
 
 def minimize_staged(problem, ctx, lo, hi, hyper: np.ndarray, state, elite=None) -> StagedResult:
     """COA/R-COA with per-wave results; same arguments as hil.optim.minimize (state: OptimizerState)."""
-    from hil.optim import NO_ELITE
-    from hil.optim.problems import KINDS
-
     kind = KINDS[problem] if isinstance(problem, str) else int(problem)
     lo = np.ascontiguousarray(lo, dtype=np.float64)
     hi = np.ascontiguousarray(hi, dtype=np.float64)

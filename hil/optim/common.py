@@ -3,9 +3,11 @@
 import numba as nb
 import numpy as np
 
+from hil.objectives.dispatch import evaluate_batch
 from hil.optim.chaos import lozi01
-from hil.optim.problems import evaluate_batch
-from hil.optim.rng import uniform
+from hil.rng import uniform
+
+NO_ELITE = np.full(1, np.nan)   # no elite to seed a population with
 
 
 @nb.njit(cache=True, inline="always")

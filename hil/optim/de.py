@@ -5,9 +5,9 @@ import math
 import numba as nb
 import numpy as np
 
+from hil.objectives.dispatch import evaluate_against
 from hil.optim.common import best_index, clip, evaluate_all, init_population, prefer
-from hil.optim.problems import evaluate_against
-from hil.optim.rng import randint, uniform
+from hil.rng import randint, uniform
 
 # hyper-parameter vector: NP, Gmax, CR, F, chaotic (1 = CODE)
 HYPER = ("NP", "Gmax", "CR", "F", "chaotic")

@@ -8,7 +8,7 @@ import numba as nb
 import numpy as np
 
 from hil.optim.common import clip, evaluate_all, init_population, ranks_before
-from hil.optim.rng import randint, uniform
+from hil.rng import randint, uniform
 
 # hyper-parameter vector: NP, Gmax, p_c, eta_c, eta_m, p_m (<= 0 means 1/d)
 HYPER = ("NP", "Gmax", "pc", "eta_c", "eta_m", "pm")

@@ -18,9 +18,9 @@ import math
 import numba as nb
 import numpy as np
 
+from hil.objectives.dispatch import evaluate
 from hil.optim.common import evaluate_all, init_population, ranks_before
-from hil.optim.problems import evaluate
-from hil.optim.rng import randint, uniform
+from hil.rng import randint, uniform
 
 HYPER = ("stall_gens", "pop", "elite_frac", "crossover_fraction", "max_gens", "ftol", "max_evals")
 

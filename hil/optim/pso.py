@@ -4,7 +4,7 @@ import numba as nb
 import numpy as np
 
 from hil.optim.common import best_index, clip, evaluate_all, init_population, prefer
-from hil.optim.rng import uniform
+from hil.rng import uniform
 
 # hyper-parameter vector: NP, Gmax, w_max, w_min, c1, c2
 HYPER = ("NP", "Gmax", "w_max", "w_min", "c1", "c2")

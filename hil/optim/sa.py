@@ -20,8 +20,8 @@ import math
 import numba as nb
 import numpy as np
 
-from hil.optim.problems import evaluate
-from hil.optim.rng import uniform
+from hil.objectives.dispatch import evaluate
+from hil.rng import uniform
 
 HYPER = ("T0", "max_evals", "stall_iters", "ftol", "reanneal", "step")
 

@@ -18,7 +18,7 @@ def tuning_steps(tuner_cfg: dict, n_steps: int) -> np.ndarray:
 def cycle_schedule(instants, latency_steps: int, at_instant: bool, extra_steps=None) -> list[tuple[int, int]]:
     """(capture, effect) sample of each tuning instant: the window is taken at capture and the
     gains chosen from it take effect at effect = capture + latency_steps (+ extra_steps[i], the
-    faults' delay in lockstep: hil.faults.fault_latency_steps; captures keep the nominal latency).
+    faults' delay in lockstep: hil.bus.faults.fault_latency_steps; captures keep the nominal latency).
 
     at_instant: capture latency_steps before the instant, so that the gains take effect at the
     instant itself, over the same period as in the zero-latency loop; never before the previous

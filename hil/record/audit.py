@@ -11,7 +11,7 @@
   drive's last reported ISE) match the recorded summary.
 A file cut short by a crash is reported as truncated, not corrupt.
 
-A run with injected faults (the /faults channel, hil.faults) audits ok when everything amiss is
+A run with injected faults (the /faults channel, hil.bus.faults) audits ok when everything amiss is
 explained by them: an unacknowledged set of gains is injected when a recorded fault hit its
 Gains_Seq, its gains frame or its acknowledgement; what no fault explains stays a problem.
 Frames are decoded by id whatever their recorded direction and whichever sender the DBC gives

@@ -14,8 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from hil.bench import reference_profile, tuner_lead
 from hil.config import axis_view
+from hil.host.axis import reference_profile, tuner_lead
 from hil.record.reader import Log
 from hil.record.schemas import unpack_array
 from hil.tuner.catscg import Catscg

@@ -109,7 +109,7 @@ PLANT_TRACE = {
 FAULT = {
     "title": "hil.Fault",
     "type": "object",
-    "description": "a fault the bench's fault layer injected (hil.faults)",
+    "description": "a fault the bench's fault layer injected (hil.bus.faults)",
     "properties": {"t": {"type": "number", "description": "time of the run (s): simulated in lockstep"},
                    "direction": {"type": "string", "enum": ["drive_to_host", "host_to_drive"]},
                    "kind": {"type": "string", "description": "dropped, silenced, starved, corrupted_crc, "

@@ -122,7 +122,7 @@ class Recorder:
         self._json("/config", cfg)
 
     def fault(self, event: dict) -> None:
-        """A fault the fault layer injected (hil.faults event: t, direction, kind, id, data)."""
+        """A fault the fault layer injected (hil.bus.faults event: t, direction, kind, id, data)."""
         self._json("/faults", event)
 
     def trace(self, t0: float, columns: list[str], rows) -> None:

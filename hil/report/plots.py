@@ -12,7 +12,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from hil.bench import reference_profile  # noqa: E402
+from hil.host.axis import reference_profile  # noqa: E402
 from hil.models import bldc  # noqa: E402
 from hil.protocol import codec as P  # noqa: E402
 from hil.protocol.budget import frame_time_s  # noqa: E402
@@ -106,7 +106,7 @@ def _axis_plots(run: dict, cycles: list, traces: list, faults: list, save, suffi
     # the start-up's and the steps' errors span +-150 rad/s: symmetric log keeps the rest readable
     ax_err.set_yscale("symlog", linthresh=1.0)
     ax_err.grid(alpha=0.3)
-    if faults:   # injected faults (hil.faults) as ticks on the time axis of the error, by kind
+    if faults:   # injected faults (hil.bus.faults) as ticks on the time axis of the error, by kind
         kinds = sorted({e["kind"] for e in faults})
         colours = plt.cm.tab10(np.arange(len(kinds)) % 10)
         for kind, c in zip(kinds, colours, strict=True):

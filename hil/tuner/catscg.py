@@ -12,10 +12,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hil.models import bldc, dc
+from hil.objectives.catscg_bldc import ID_HEADER, PRED_HEADER, PRED_MODES, prediction_lead, steady_load
+from hil.objectives.catscg_dc import dc_prediction_lead, dc_steady_load
+from hil.objectives.dispatch import KINDS, evaluate
 from hil.optim import OptimizerState, hyper_vector, minimize
-from hil.optim.problems import KINDS, evaluate
-from hil.tuner.costs import ID_HEADER, PRED_HEADER, PRED_MODES, prediction_lead, steady_load
-from hil.tuner.dc_costs import dc_prediction_lead, dc_steady_load
 
 # strategy -> (identification optimiser, prediction optimiser)
 STRATEGY_OPTIMIZERS = {"catscg": "code", "ode": "ode", "oga": "oga", "opso": "opso"}
@@ -261,3 +261,9 @@ def keeps(new_cost: float, new_viol: float, cur_cost: float, cur_viol: float, fr
 def _settling(ref: np.ndarray, x0: np.ndarray) -> bool:
     """The speed (x0[1], rad/s) still settles: its error to the reference exceeds TRANSIENT_ERROR_RAD_S."""
     return abs(ref[0] - x0[1]) > TRANSIENT_ERROR_RAD_S
+
+
+def cycle_stats(us: list[float]) -> dict:
+    """p50, p99 and max of tuning-cycle times (us); zeros when there were none."""
+    a = np.asarray(us, dtype=np.float64) if len(us) else np.zeros(1)
+    return {"p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)), "max": float(a.max())}

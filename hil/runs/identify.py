@@ -4,7 +4,7 @@ The DC drive in open-loop voltage mode receives a 240 V armature step from the i
 section 3.2 (i_a0 = 22.8284 A, w0 = 122.3259 rad/s). Its armature current and speed, sampled
 every `sample_dt_s` over `horizon_s`, form the record; an optimiser fits the free parameters of
 [Ra, La, Bm, J, K, TL] in the box of Table 17 (or Table 24, `range_scale` 2 or 4) by minimising
-the absolute criterion C of eq. 23 (hil.optim.dc_cost). The record comes from the true plant
+the absolute criterion C of eq. 23 (hil.objectives.dc_identification). The record comes from the true plant
 (forward Euler at `plant_dt_s`), the candidates are integrated at `model_dt_s`.
 
 Cases (Tables 18-19, 22): "electrical" fits Ra, La; "mechanical" fits Bm, J; "full" all six.
@@ -20,8 +20,8 @@ import numpy as np
 from hil.config import CONFIG_DIR, ConfigError, load_section
 from hil.config.schema import Choice, Fields, Nullable, Number, Sequence, Spec
 from hil.models.dc import PARAM_NAMES, step_response
+from hil.objectives.dc_identification import HEADER, add_gaussian, criterion_of_params, sampled_response
 from hil.optim.chaos import MAPS
-from hil.optim.dc_cost import HEADER, add_gaussian, criterion_of_params, sampled_response
 
 # free parameters per case; the others are held at the motor's true values
 CASES = {"electrical": ("Ra", "La"), "mechanical": ("Bm", "J"), "joint": ("Ra", "La", "Bm", "J", "K"),
@@ -140,7 +140,7 @@ def make_record(motor: dict, settings: dict, seed: int = 1) -> tuple[np.ndarray,
     Forward Euler at plant_dt_s (hil.models.dc.step_response); Gaussian noise of
     noise.speed_std_rad_s on the speed samples from the SplitMix64 stream (seed, 7).
     """
-    from hil.optim.rng import new_state
+    from hil.rng import new_state
 
     p = true_params(motor)
     ia0, w0 = initial_state(motor)
@@ -201,7 +201,7 @@ def check_record(t, ia, w, model_dt: float) -> int:
 
 def pack_context(ia, w, v: float, ia0: float, w0: float, model_dt: float, steps_per_sample: int,
                  p_fixed, free: tuple[str, ...], ka: float = 1.0, kb: float = 1.0) -> np.ndarray:
-    """The float64 context of hil.optim.dc_cost (kind "dc_identification") for a record."""
+    """The float64 context of hil.objectives.dc_identification (kind "dc_identification") for a record."""
     d = len(ia)
     ctx = np.empty(HEADER + 2 * d)
     ctx[0:8] = [ka, kb, model_dt, steps_per_sample, d, v, ia0, w0]

@@ -1,33 +1,28 @@
-"""The host tuner facing a drive over CAN: `hil bench` (one scenario run) and `hil tune` (until stopped).
+"""One axis's host: attach to its drive, start it, answer its capture windows with CATSCG gains.
 
-The host never imports firmware_sim here; `spawn_drive` starts the emulator as a process (or,
-for python-can's in-process virtual bus, a thread) only when asked to.
+`Host` acts on one node's frames; `hil.host.axes` runs the receive loop, for one axis or several
+(`run_one` for one). Never imports firmware_sim.
 """
 
 from __future__ import annotations
 
 import collections
 import logging
-import subprocess
-import sys
-import threading
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import can
 import numpy as np
 
-from hil.faults import FaultBus, fault_latency_steps
-from hil.faults import active as faults_active
-from hil.link import DriveLink, DriveLost
+from hil.bus.faults import FaultBus, fault_latency_steps
+from hil.host.link import DriveLink, DriveLost
 from hil.protocol import codec as P
 from hil.protocol.budget import answer_latency_steps
 from hil.protocol.schedule import tuning_steps
-from hil.simulate import cycle_stats
-from hil.tuner.catscg import Catscg, Cycle
+from hil.sysinfo import cpu_steal_s
+from hil.tuner.catscg import Catscg, Cycle, cycle_stats
 
-log = logging.getLogger("hil.bench")
+log = logging.getLogger("hil.host")
 
 
 class NotABenchDrive(RuntimeError):
@@ -43,18 +38,6 @@ def reference_profile(scenario: dict):
         return speeds[np.clip(np.searchsorted(times, t, side="right") - 1, 0, None)]
 
     return at
-
-
-def cpu_steal_s() -> float | None:
-    """CPU time (s, all CPUs) that the hypervisor gave to other guests since boot: the steal column
-    of Linux's /proc/stat. None where there is no such file. A real-time run on a virtual machine
-    can miss deadlines when it is stolen from, whatever the bench does."""
-    try:
-        with open("/proc/stat") as f:
-            fields = f.readline().split()
-        return int(fields[8]) / 100.0     # USER_HZ, 100 on Linux
-    except (OSError, IndexError, ValueError):
-        return None
 
 
 def modelled_latency_steps(bench: dict) -> int:
@@ -154,14 +137,6 @@ class Host:
         self.t_start = time.perf_counter()
         self.cpu_start = time.process_time()
         self.steal_start = cpu_steal_s()
-
-    def run(self, stop: threading.Event | None = None, require_windows_s: float | None = None) -> HostResult:
-        """Serve the drive until its scenario ends (or `stop` is set): hil.hosts.Hosts's loop,
-        for this one axis. Raises DriveLost, NotABenchDrive."""
-        from hil.hosts import Hosts  # (hil.hosts builds on this module)
-
-        Hosts(self.bench, self.link.bus, hosts={self.bench["node_id"]: self}).run(stop, require_windows_s)
-        return self.result
 
     def _on_frame(self, f: P.Frame) -> bool:
         """Act on one frame; True when the drive reports the end of its scenario."""
@@ -381,105 +356,9 @@ class Host:
         return round(1e3 * (now - self.steal_start), 1)
 
 
-def capture_step(bench: dict, bus: can.BusABC, voltage: float) -> dict:
-    """The DC step test over the bus: open-loop `voltage` (V) from the drive's initial state.
-
-    Returns t (s, j * T for j = 1..D), ia (A), w (rad/s), the initial state x0 = (ia, w) at t = 0
-    (all as measured by the drive and carried by its capture windows) and the frame counters.
-    """
-    link = DriveLink(bus, bench["node_id"], bench["link"]["bitrate"], bench["link"]["data_bitrate"])
-    dt = bench["run"]["tuner"]["dt_s"]
-    every = max(1, round(bench["link"]["capture_every_s"] / dt))
-    link.wait_for("Heartbeat", bench["link"]["attach_timeout_s"])
-    link.start_heartbeat(bench["link"]["host_heartbeat_period_s"])
-    link.send("Bench_Host", {"Host_Mux": P.HOST_OPEN_LOOP, "Open_Loop_Voltage": float(voltage)})
-    link.send("Set_Axis_State", {"Axis_Requested_State": P.OPEN_LOOP})
-    asm = P.WindowAssembler()
-    samples: dict[int, tuple[float, float]] = {}
-    windows = 0
-    try:
-        while True:
-            f = link.recv(0.05)
-            if f is None:
-                if time.monotonic() - link.last_rx_wall > bench["link"]["drive_timeout_s"]:
-                    raise DriveLost(f"drive at node {bench['node_id']} went silent during the step test")
-                continue
-            if f.name == "Heartbeat" and f.signals["Trajectory_Done_Flag"] and windows:
-                break
-            if f.name in ("Bench_Drive", "Exact_Sample") and f.signals.get("Drive_Mux", 0) <= P.MUX_END:
-                w = asm.feed(f)
-                if w is not None:
-                    windows += 1
-                    n1 = w.states.shape[0]
-                    for j in range(n1):
-                        samples[w.end_sample - (n1 - 1 - j) * every] = (w.states[j, 2], w.states[j, 1])
-    finally:
-        link.stop_heartbeat()
-    ks = sorted(samples)
-    if not ks or ks[0] != 0:
-        raise DriveLost("the step record does not start at sample 0: capture frames were lost")
-    ia = np.array([samples[k][0] for k in ks[1:]])
-    w = np.array([samples[k][1] for k in ks[1:]])
-    t = np.arange(1, len(ks)) * every * dt
-    return {"t": t, "ia": ia, "w": w, "x0": samples[0], "windows": windows,
-            "lost_frames": asm.lost_frames + asm.lost_windows, "frames": dict(link.counters)}
-
-
 def _unwrap24(value: int, near: int) -> int:
     """The sample index whose low 24 bits are `value`, closest to `near` from above."""
     k = (near & ~0xFFFFFF) | value
     return k + (1 << 24) if k < near - (1 << 23) else k
 
 
-class BusUnavailable(RuntimeError):
-    """The configured bus cannot be opened."""
-
-
-def open_bus(bench: dict, host: bool = False) -> can.BusABC:
-    """can.Bus(**bus config): the only way the bench reaches a bus. host: the host's side, which
-    the bench config's faults (if any) wrap in the fault layer (hil.faults)."""
-    try:
-        if host and faults_active(bench.get("faults")):
-            return FaultBus(bus=bench["bus"], faults=bench["faults"], lockstep=bench["time_mode"] == "lockstep",
-                            bitrate=bench["link"]["bitrate"])
-        return can.Bus(**bench["bus"])
-    except (can.CanError, OSError, ValueError, ImportError) as e:
-        raise BusUnavailable(f"cannot open bus {bench['bus']}: {e}") from None
-
-
-def spawn_drive(bench: dict, config_path: str, sets: list[str], log_path: Path | None, seed: int | None = None):
-    """Start the drive emulator with every axis of `bench`: a thread for the in-process virtual
-    bus, else a `firmware-sim` process. Returns (thread or process, {"drives": {node: Drive},
-    "summary": firmware_sim.axes.run_axes's, once it ends} for a thread, else None)."""
-    nodes = [a["node_id"] for a in bench["axes"]]
-    if bench["bus"]["interface"] == "virtual":
-        # top layer only: the host proper never imports the emulator
-        from firmware_sim.axes import SharedBus, run_axes
-        from firmware_sim.drive import Drive
-        from hil.config import axis_view
-
-        bus = open_bus(bench)
-        if len(nodes) == 1:
-            drives = [Drive(bench, bus)]
-        else:
-            shared = SharedBus(bus, nodes)
-            drives = [Drive(axis_view(bench, n), shared.port(n)) for n in nodes]
-        out: dict = {"drives": {d.codec.node: d for d in drives}}
-
-        def target():
-            try:
-                out["summary"] = run_axes(drives)
-            finally:
-                bus.shutdown()
-
-        th = threading.Thread(target=target, name="drive", daemon=True)
-        th.start()
-        return th, out
-    cmd = [sys.executable, "-m", "firmware_sim", "--config", config_path, "--nodes", ",".join(map(str, nodes))]
-    if seed is not None:
-        cmd += ["--seed", str(seed)]
-    for s in sets:
-        cmd += ["--set", s]
-    stderr = open(log_path, "w") if log_path else subprocess.DEVNULL  # noqa: SIM115 - owned by the process
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=stderr, text=True)
-    return proc, None

@@ -1,6 +1,6 @@
 """The host for several axes on one bus: one tuner per node, each answering its own windows.
 
-`Hosts` keeps one `hil.bench.Host` per configured axis on the shared bus and sorts the bus's
+`Hosts` keeps one `hil.host.axis.Host` per configured axis on the shared bus and sorts the bus's
 frames to them by node id. A node that never answers, or falls silent, is reported by id
 while the others carry on; when every node is silent, the run stops naming them.
 """
@@ -13,13 +13,13 @@ import time
 
 import can
 
-from hil.bench import Host, NotABenchDrive
 from hil.config import axis_view
-from hil.link import DriveLost
+from hil.host.axis import Host, HostResult, NotABenchDrive
+from hil.host.link import DriveLost
 from hil.protocol import codec as P
-from hil.simulate import cycle_stats
+from hil.tuner.catscg import cycle_stats
 
-log = logging.getLogger("hil.bench")
+log = logging.getLogger("hil.host")
 
 AXIS_KEYS = ("ise", "cycles", "windows", "deadline_misses", "late_effects", "unacked", "refused", "clipped_windows",
              "incomplete_windows", "frames", "bus_load_pct", "done", "clear_errors_sent", "start_retries")
@@ -150,6 +150,13 @@ class Hosts:
         if faults:
             out["faults"] = faults[0]   # (one fault layer for the bus)
         return out
+
+
+def run_one(host: Host, stop: threading.Event | None = None, require_windows_s: float | None = None) -> HostResult:
+    """Serve one axis's drive until its scenario ends (or `stop` is set): the loop of Hosts, for
+    this one Host. Raises DriveLost, NotABenchDrive."""
+    Hosts(host.bench, host.link.bus, hosts={host.bench["node_id"]: host}).run(stop, require_windows_s)
+    return host.result
 
 
 def _ids(nodes) -> str:

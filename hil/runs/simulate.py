@@ -15,7 +15,7 @@ import numpy as np
 
 from firmware_sim.runner import PlantRunner
 from hil.protocol.schedule import cycle_schedule, tuning_steps
-from hil.tuner.catscg import Catscg, Cycle
+from hil.tuner.catscg import Catscg, Cycle, cycle_stats
 
 
 @dataclass
@@ -41,12 +41,6 @@ class RunResult:
             "evaluations_per_cycle": self.cycles[0].evaluations if self.cycles else 0,
             "final_gains": {"kp": self.final_gains[0], "ki": self.final_gains[1]},
         }
-
-
-def cycle_stats(us: list[float]) -> dict:
-    """p50, p99 and max of tuning-cycle times (us); zeros when there were none."""
-    a = np.asarray(us, dtype=np.float64) if len(us) else np.zeros(1)
-    return {"p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)), "max": float(a.max())}
 
 
 def run_closed_loop(cfg: dict, *, strategy: str | None = None, gains: tuple[float, float] | None = None,

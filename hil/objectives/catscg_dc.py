@@ -1,7 +1,7 @@
 """CATSCG's two costs on the DC motor (paper 001, eq. 22, in the ratio form Theta), batched.
 
 Theta = [Ra/La, K/La, 1/La, Bm/J, K/J, TL/J]; window states [ia (A), w (rad/s), integral (rad)].
-Context layouts as in hil.tuner.costs (same headers), with 3 state columns and 6 parameters.
+Context layouts as in hil.objectives.catscg_bldc (same headers), with 3 state columns and 6 parameters.
 """
 
 import math
@@ -10,7 +10,7 @@ import numba as nb
 import numpy as np
 
 from hil.models import dc
-from hil.tuner.costs import ID_HEADER, PRED_HEADER, PRED_SATURATE, constrain, sure_to_lose
+from hil.objectives.catscg_bldc import ID_HEADER, PRED_HEADER, PRED_SATURATE, constrain, sure_to_lose
 
 N_STATE = 3
 N_THETA = 6
@@ -65,7 +65,7 @@ def drop_losers(active, n_active, cost, viol, bound, saturate):
 @nb.njit(cache=True)
 def dc_prediction_costs(gains, ctx, cost, viol, bound):
     """Integral of the squared predicted speed error under PI gains (eqs. 19-25 for DC); bound as
-    in hil.tuner.costs.prediction_costs."""
+    in hil.objectives.catscg_bldc.prediction_costs."""
     m = gains.shape[0]
     dt = ctx[1]
     n = int(ctx[2])

@@ -5,7 +5,7 @@ are named by an integer `kind` and carry their data in one packed float64 contex
 optimiser kernel calls `evaluate_batch(kind, xs, ctx, cost, viol)` (DE's trials, each against
 its target: `evaluate_against`) and stays cacheable.
 
-Add a problem by giving it a kind in KINDS and a branch in `evaluate_scalar` (one candidate at a
+Add a problem by giving it a kind in hil.objectives.kinds.KINDS and a branch in `evaluate_scalar` (one candidate at a
 time) or, for costs that integrate a model, a batched kernel called from `evaluate_batch` and
 `evaluate`. Keep these functions free of recursion: numba's cache crashes on recursive kernels.
 """
@@ -15,32 +15,15 @@ import math
 import numba as nb
 import numpy as np
 
-from hil.optim import benchmarks, dc_cost
-from hil.tuner import costs, dc_costs
-
-KINDS = {
-    "rosenbrock": 1,
-    "parabolic": 2,
-    "goldstein_price_paper": 3,  # F3 of paper 001 as printed (eq. 7)
-    "schaffer": 4,               # F4
-    "step": 5,                   # F5
-    "schwefel": 6,               # F6 (normalised)
-    "rastrigin": 7,              # F7
-    "goldstein_price": 8,        # textbook Goldstein-Price
-    "dc_identification": 20,     # paper 001 eq. 23 over a packed DC step record (hil.optim.dc_cost)
-    "bldc_identification": 10,
-    "bldc_prediction": 11,
-    "dc_tuner_identification": 12,   # CATSCG's identification stage on the DC plant (hil.tuner.dc_costs)
-    "dc_tuner_prediction": 13,
-}
-# kinds 10 to 13 have batched kernels (_batched); the others go one candidate at a time
+from hil.objectives import benchmarks, catscg_bldc, catscg_dc, dc_identification
+from hil.objectives.kinds import KINDS  # noqa: F401 - the dispatcher names the kinds too
 
 
 @nb.njit(cache=True)
 def evaluate_scalar(kind, x, ctx):
     """(cost, violation) of one candidate for the kinds without a batched kernel."""
     if kind == 20:
-        return dc_cost.identification_criterion(x, ctx)
+        return dc_identification.identification_criterion(x, ctx)
     if kind == 1:
         f = benchmarks.rosenbrock(x)
     elif kind == 2:
@@ -67,13 +50,13 @@ def evaluate_scalar(kind, x, ctx):
 @nb.njit(cache=True)
 def _batched(kind, xs, ctx, cost, viol, bound):
     if kind == 10:
-        costs.identification_costs(xs, ctx, cost, viol)
+        catscg_bldc.identification_costs(xs, ctx, cost, viol)
     elif kind == 11:
-        costs.prediction_costs(xs, ctx, cost, viol, bound)
+        catscg_bldc.prediction_costs(xs, ctx, cost, viol, bound)
     elif kind == 12:
-        dc_costs.dc_identification_costs(xs, ctx, cost, viol)
+        catscg_dc.dc_identification_costs(xs, ctx, cost, viol)
     else:
-        dc_costs.dc_prediction_costs(xs, ctx, cost, viol, bound)
+        catscg_dc.dc_prediction_costs(xs, ctx, cost, viol, bound)
 
 
 @nb.njit(cache=True)
@@ -86,7 +69,7 @@ def evaluate_batch(kind, xs, ctx, cost, viol):
 def evaluate_against(kind, xs, ctx, cost, viol, bound):
     """evaluate_batch for rows that each face one rival: bound[i] is the cost of row i's rival when
     it is feasible (inf otherwise). The prediction kernels stop a row once it is sure to lose
-    (hil.tuner.costs.sure_to_lose), leaving a partial cost that still loses; a selection by the
+    (hil.objectives.catscg_bldc.sure_to_lose), leaving a partial cost that still loses; a selection by the
     feasibility rules is the same as with full costs."""
     if 10 <= kind <= 13:
         _batched(kind, xs, ctx, cost, viol, bound)

@@ -38,9 +38,9 @@ import time
 import can
 import numpy as np
 
-from hil.optim.rng import hash_uniform
 from hil.protocol import codec as P
 from hil.protocol.budget import frame_time_s
+from hil.rng import hash_uniform
 
 DIRECTIONS = ("drive_to_host", "host_to_drive")
 KINDS = ("dropped", "silenced", "starved", "corrupted_crc", "corrupted_delivered", "duplicated", "reordered",

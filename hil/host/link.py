@@ -15,7 +15,7 @@ import can
 from hil.protocol import codec as P
 from hil.protocol.budget import frame_time_s
 
-log = logging.getLogger("hil.link")
+log = logging.getLogger("hil.host")
 
 
 class DriveLost(RuntimeError):

@@ -13,6 +13,8 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
+from hil.objectives.kinds import KINDS
+
 
 @nb.njit(cache=True)
 def rosenbrock(x):
@@ -111,7 +113,7 @@ class Benchmark:
     """A benchmark problem. Bounds are the same interval [lo, hi] for every variable."""
 
     label: str              # F1..F7 (paper 001) or "" for extras
-    problem: str            # name in hil.optim.problems.KINDS
+    problem: str            # name in hil.objectives.kinds.KINDS
     lo: float
     hi: float
     f_star: Callable[[int], float]                  # minimum value for n variables
@@ -122,7 +124,6 @@ class Benchmark:
 
     @property
     def kind(self) -> int:
-        from hil.optim.problems import KINDS
         return KINDS[self.problem]
 
     def bounds(self, n: int) -> tuple[np.ndarray, np.ndarray]:

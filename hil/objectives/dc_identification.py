@@ -19,7 +19,7 @@ import numba as nb
 import numpy as np
 
 from hil.models.dc import rates
-from hil.optim.rng import uniform
+from hil.rng import uniform
 
 HEADER = 20
 

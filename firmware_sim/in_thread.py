@@ -1,0 +1,33 @@
+"""The drive emulator as a thread of the host's process, for python-can's in-process virtual bus."""
+
+from __future__ import annotations
+
+import threading
+
+import can
+
+from firmware_sim.axes import SharedBus, run_axes
+from firmware_sim.drive import Drive
+from hil.config import axis_view
+
+
+def start_drive_thread(bench: dict, bus: can.BusABC) -> tuple[threading.Thread, dict]:
+    """Run every axis of `bench` on `bus` (which the thread shuts down when its scenario ends).
+    Returns (thread, {"drives": {node: Drive}, "summary": run_axes's, once it ends})."""
+    nodes = [a["node_id"] for a in bench["axes"]]
+    if len(nodes) == 1:
+        drives = [Drive(bench, bus)]
+    else:
+        shared = SharedBus(bus, nodes)
+        drives = [Drive(axis_view(bench, n), shared.port(n)) for n in nodes]
+    out: dict = {"drives": {d.codec.node: d for d in drives}}
+
+    def target():
+        try:
+            out["summary"] = run_axes(drives)
+        finally:
+            bus.shutdown()
+
+    th = threading.Thread(target=target, name="drive", daemon=True)
+    th.start()
+    return th, out
