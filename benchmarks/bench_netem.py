@@ -5,7 +5,7 @@ scripts/netns-bus.sh and deletes at the end (needs root and iproute2's `ip netns
 1..N, `hil bench --config configs/bench/lockstep-netns.yaml --spawn-drive --json` (drive and host
 as two processes) under
   fault_free        nothing injected
-  layer             the fault layer (hil/faults.py) dropping LOSS % of the frames each way
+  layer             the fault layer (hil/bus/faults.py) dropping LOSS % of the frames each way
                     (faults.drive_to_host.drop_rate and faults.host_to_drive.drop_rate): a
                     kernel loss on lo hits both directions too
   kernel            LOSS % of the packets on the namespace's lo lost by the kernel: tc netem

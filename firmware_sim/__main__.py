@@ -33,7 +33,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--log", metavar="FILE", help="log file (default: stderr)")
     args = ap.parse_args(argv)
     logging.basicConfig(filename=args.log, level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    from hil.config import ConfigError, axis_view, load_bench, parse_nodes
+    from hil.config import ConfigError, load_bench, parse_nodes
 
     try:
         nodes = [args.node_id] if args.node_id is not None else parse_nodes(args.nodes)
@@ -41,8 +41,8 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as e:
         print(f"firmware-sim: config error: {e}", file=sys.stderr)
         return 2
-    from firmware_sim.axes import SharedBus, run_axes
-    from firmware_sim.drive import Drive
+    from firmware_sim.axes import run_axes
+    from firmware_sim.start import build_drives
     from hil.host import rtsched
 
     rtsched.apply(bench.get("realtime", {}).get("drive"), "drive", "firmware-sim")   # affinity, SCHED_FIFO, mlockall
@@ -53,13 +53,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"firmware-sim: cannot open bus {bench['bus']}: {e}", file=sys.stderr)
         return 2
     try:
-        nodes = [a["node_id"] for a in bench["axes"]]
-        if len(nodes) == 1:
-            drives = [Drive(bench, bus)]
-        else:
-            shared = SharedBus(bus, nodes)
-            drives = [Drive(axis_view(bench, n), shared.port(n)) for n in nodes]
-        out = run_axes(drives, args.start_timeout)
+        out = run_axes(build_drives(bench, bus), args.start_timeout)
     finally:
         bus.shutdown()
     print(json.dumps(out["axes"][0] if len(out["axes"]) == 1 else out))

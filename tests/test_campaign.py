@@ -13,8 +13,9 @@ from pathlib import Path
 
 import pytest
 
+from hil.campaign import executors as E
 from hil.campaign import load_campaign, run_campaign
-from hil.campaign import runner as R
+from hil.campaign.jobs import config_hash
 from hil.cli import main
 from hil.config import ConfigError
 
@@ -33,7 +34,7 @@ def reference(tmp_path_factory):
 
 
 def _ise_by_key(out: Path) -> dict:
-    return {r["key"]: r["ise"] for r in R.load_records(out / R.RUNS_FILE).values()}
+    return {r["key"]: r["ise"] for r in E.load_records(out / E.RUNS_FILE).values()}
 
 
 def _tables(s: dict) -> dict:
@@ -60,7 +61,7 @@ def test_quick_campaign_outputs(reference):
     # every ISE of the quick campaign is a plausible 0.5 s start-up ISE (not a NaN, not a blow-up)
     assert all(20.0 < v < 40.0 for v in _ise_by_key(out).values())
     # ise_after_startup beside ise: in every record, and its table over the same runs
-    recs = list(R.load_records(out / R.RUNS_FILE).values())
+    recs = list(E.load_records(out / E.RUNS_FILE).values())
     assert all(0 < r["ise_after_startup"] < r["ise"] for r in recs)
     for cond in ("noc", "doc"):
         for st in ("catscg", "ode", "oga", "opso"):
@@ -81,13 +82,13 @@ def test_resume_after_sigkill(reference, tmp_path):
     out = tmp_path / "killed"
     cmd = [str(HIL), "campaign", str(QUICK), "--out", str(out), "--json", "--no-figures", "--workers", "1"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
-    runs = out / R.RUNS_FILE
+    runs = out / E.RUNS_FILE
     deadline = time.monotonic() + 60
     while _count_lines(runs) < 3 and time.monotonic() < deadline and proc.poll() is None:
         time.sleep(0.01)
     os.killpg(proc.pid, signal.SIGKILL)  # the CLI and its pool workers: the session we started
     proc.communicate(timeout=30)
-    before = len(R.load_records(runs))
+    before = len(E.load_records(runs))
     assert 3 <= before < 24, f"{before} runs written before the kill"
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
@@ -112,14 +113,14 @@ def test_dask_local_cluster_matches_local_pool(reference, tmp_path):
     assert s["runs"]["ran"] == 24 and s["runs"]["complete"]
     assert _ise_by_key(tmp_path) == _ise_by_key(ref_out)
     assert _tables(s) == _tables(ref)
-    pids = {r["pid"] for r in R.load_records(tmp_path / R.RUNS_FILE).values()}
+    pids = {r["pid"] for r in E.load_records(tmp_path / E.RUNS_FILE).values()}
     assert os.getpid() not in pids and len(pids) >= 1
 
 
 def test_dask_missing_is_a_clear_error(monkeypatch):
     monkeypatch.setitem(sys.modules, "distributed", None)
     with pytest.raises(RuntimeError, match=r"pip install"):
-        R.make_executor("dask", None, "tcp://127.0.0.1:1")
+        E.make_executor("dask", None, "tcp://127.0.0.1:1")
 
 
 BAD = {
@@ -157,10 +158,10 @@ def test_config_hash_and_truncated_lines(tmp_path):
     j = camp.jobs[0]
     changed = json.loads(json.dumps(j["cfg"]))
     changed["tuner"]["optimizer"]["NP"] += 1
-    assert R.config_hash(changed, j["strategy"], None) != j["hash"]
-    assert R.config_hash(json.loads(json.dumps(j["cfg"])), j["strategy"], None) == j["hash"]
-    path = tmp_path / R.RUNS_FILE
+    assert config_hash(changed, j["strategy"], None) != j["hash"]
+    assert config_hash(json.loads(json.dumps(j["cfg"])), j["strategy"], None) == j["hash"]
+    path = tmp_path / E.RUNS_FILE
     path.write_text(json.dumps({"key": "a", "hash": "h", "ise": 1.0}) + "\n" + '{"key": "b", "hash": "h", "is')
-    assert list(R.load_records(path)) == [("a", "h")]
-    R._repair_tail(path)
+    assert list(E.load_records(path)) == [("a", "h")]
+    E._repair_tail(path)
     assert path.read_text().endswith("\n")

@@ -163,7 +163,7 @@ def test_vcan0_is_a_can_device():
     assert Path("/sys/class/net/vcan0/type").read_text().strip() == "280", "vcan0 is not ARPHRD_CAN"
 
 
-# the fault layer (hil/faults.py) on the host's side of vcan0: 3 % of the drive's frames dropped,
+# the fault layer (hil/bus/faults.py) on the host's side of vcan0: 3 % of the drive's frames dropped,
 # seeded. The drive gets the same faults section: it does not inject anything, it only announces
 # each lockstep wait (Lockstep_Await) so that the host can answer the windows it lost. 50 tuning
 # periods (the VM is slow); lockstep and seeded, so the same frames are lost every time

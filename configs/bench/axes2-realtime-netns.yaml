@@ -16,7 +16,7 @@ time_mode: realtime
 # project's machines (2 vCPUs; cycle p99 0.87-1.22 ms measured beside the emulator, docs/axes.md).
 link: {bitrate: 1000000, data_bitrate: 5000000, frames: fd, quantization: wire, watchdog_timeout_s: 0.1,
        host_allowance_s: 1.5e-3}
-# as realtime-netns.yaml: each side on a core of its own, SCHED_FIFO, memory locked (hil/rtsched.py)
+# as realtime-netns.yaml: each side on a core of its own, SCHED_FIFO, memory locked (hil/host/rtsched.py)
 realtime:
   drive: {cpu_affinity: [1], sched_fifo_priority: 50, lock_memory: true}
   host: {cpu_affinity: [0], sched_fifo_priority: 50, lock_memory: true}

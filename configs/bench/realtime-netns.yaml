@@ -7,7 +7,7 @@ bus: netns-udp
 node_id: 0
 time_mode: realtime
 link: {bitrate: 1000000, quantization: wire, watchdog_timeout_s: 0.1, host_allowance_s: 8.0e-4}
-# The real-time settings of a Linux HIL rig (hil/rtsched.py; a refused one is a one-line message
+# The real-time settings of a Linux HIL rig (hil/host/rtsched.py; a refused one is a one-line message
 # and the run goes on): each side on a core of its own, SCHED_FIFO above every ordinary process,
 # memory locked. On a 2-vCPU VM shared with busy neighbours SCHED_FIFO is what holds the deadlines
 # (docs/protocol.md: without it 3-22 misses per 600-cycle run; with it none).

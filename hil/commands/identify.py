@@ -91,7 +91,7 @@ def _overrides(args) -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hil.runs.identify import OPTIMIZER_NAMES, identify, load_motor, read_record
+    from hil.runs.identify import OPTIMIZER_NAMES, bench_record, identify, load_motor, read_record
 
     if args.optimizer not in OPTIMIZER_NAMES:
         raise ValueError(f"unknown optimizer {args.optimizer!r}; known: {', '.join(OPTIMIZER_NAMES)}")
@@ -105,7 +105,7 @@ def run(args: argparse.Namespace) -> int:
     record = read_record(args.record) if args.record else None
     bench_info = None
     if args.bench:
-        record, bench_info = _bench_record(args, settings)
+        record, bench_info = bench_record(args.bench, args.bench_sets, settings["voltage_V"], spawn=args.spawn_drive)
     runs = [identify(args.optimizer, args.case, s, settings, motor, record, overrides)
             for s in range(args.seed, args.seed + args.runs)]
     if bench_info is not None:
@@ -139,30 +139,3 @@ def run(args: argparse.Namespace) -> int:
         f"  loops mean {out['loops_mean']:.0f}, {out['wall_s']:.3f} s",
     ])
     return 0
-
-
-def _bench_record(args, settings: dict):
-    """(t, ia, w, x0) captured from a drive over the bus, and what the bus carried."""
-    from hil.config import load_bench
-    from hil.host.drive_process import open_bus
-    from hil.host.step_test import capture_step
-    from hil.runs.bench import spawn_drive
-
-    bench = load_bench(args.bench, args.bench_sets)
-    if bench["run"]["motor"]["kind"] != "dc":
-        raise ValueError(f"{args.bench}: the step test needs a dc motor, got {bench['run']['motor']['kind']}")
-    bus = open_bus(bench)
-    drive = None
-    try:
-        if args.spawn_drive:
-            drive, _ = spawn_drive(bench, args.bench, args.bench_sets, None)
-        cap = capture_step(bench, bus, settings["voltage_V"])
-    finally:
-        bus.shutdown()
-        if drive is not None and hasattr(drive, "join"):
-            drive.join(10)
-        elif drive is not None:
-            drive.wait(10)
-    info = {"config": args.bench, "quantization": bench["link"]["quantization"], "windows": cap["windows"],
-            "lost_frames": cap["lost_frames"], "frames": cap["frames"], "x0": list(cap["x0"])}
-    return (cap["t"], cap["ia"], cap["w"], cap["x0"]), info

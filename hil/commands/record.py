@@ -27,11 +27,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hil.config import _bus_section
+    from hil.config import bus_section
     from hil.host.drive_process import open_bus
     from hil.record.writer import Recorder
 
-    bus_cfg, _ = _bus_section(args.bus, None, args.bus)
+    bus_cfg, _ = bus_section(args.bus, None, args.bus)
     stop = threading.Event()
     previous = signal.signal(signal.SIGINT, lambda *_: stop.set())
     bus = open_bus({"bus": bus_cfg})

@@ -147,3 +147,9 @@ class MapOf(Spec):
 
 def _join(path: str, key: str) -> str:
     return f"{path}.{key}" if path else key
+
+
+# the bounds most fields take, shared by the run and bench schemas
+POS = Number(gt=0)
+NONNEG = Number(min=0)
+REAL = Number()

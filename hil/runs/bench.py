@@ -20,7 +20,7 @@ def spawn_drive(bench: dict, config_path: str, sets: list[str], log_path: Path |
     bus, else a `firmware-sim` process. Returns (thread or process, {"drives": {node: Drive},
     "summary": firmware_sim.axes.run_axes's, once it ends} for a thread, else None)."""
     if bench["bus"]["interface"] == "virtual":
-        from firmware_sim.in_thread import start_drive_thread
+        from firmware_sim.start import start_drive_thread
 
         return start_drive_thread(bench, open_bus(bench))
     return spawn_drive_process(bench, config_path, sets, log_path, seed=seed), None

@@ -100,10 +100,10 @@ def validate_settings(raw, file: str = "") -> dict:
 
 def load_settings(path: str | Path | None = None) -> dict:
     """Load and validate an identification config (default configs/identify/dc-step.yaml)."""
-    from hil.config import _read_yaml
+    from hil.config import read_yaml
 
     p = Path(path) if path is not None else DEFAULT_CONFIG
-    return validate_settings(_read_yaml(p), str(p))
+    return validate_settings(read_yaml(p), str(p))
 
 
 def load_motor(name: str) -> dict:
@@ -312,3 +312,31 @@ def model_response(p, motor: dict, settings: dict) -> np.ndarray:
 __all__ = ["CASES", "PARAM_ERROR_WEIGHTS", "check_record", "identify", "load_motor", "load_settings",
            "make_record", "model_response", "pack_context", "param_error", "read_record", "search_box",
            "validate_settings"]
+
+
+def bench_record(config: str, sets: list[str], voltage: float, spawn: bool = False):
+    """The step record captured from a drive over the bus (`hil identify --bench`): ((t, ia, w, x0),
+    what the bus carried). spawn: start the drive emulator too."""
+    from hil.config import load_bench
+    from hil.host.drive_process import open_bus
+    from hil.host.step_test import capture_step
+    from hil.runs.bench import spawn_drive
+
+    bench = load_bench(config, sets)
+    if bench["run"]["motor"]["kind"] != "dc":
+        raise ValueError(f"{config}: the step test needs a dc motor, got {bench['run']['motor']['kind']}")
+    bus = open_bus(bench)
+    drive = None
+    try:
+        if spawn:
+            drive, _ = spawn_drive(bench, config, sets, None)
+        cap = capture_step(bench, bus, voltage)
+    finally:
+        bus.shutdown()
+        if drive is not None and hasattr(drive, "join"):
+            drive.join(10)
+        elif drive is not None:
+            drive.wait(10)
+    info = {"config": config, "quantization": bench["link"]["quantization"], "windows": cap["windows"],
+            "lost_frames": cap["lost_frames"], "frames": cap["frames"], "x0": list(cap["x0"])}
+    return (cap["t"], cap["ia"], cap["w"], cap["x0"]), info

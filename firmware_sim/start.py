@@ -1,4 +1,5 @@
-"""The drive emulator as a thread of the host's process, for python-can's in-process virtual bus."""
+"""Making the drives of a bench config on one bus, and running them in a thread of the host's
+process (for python-can's in-process virtual bus); `firmware-sim` runs them in its own."""
 
 from __future__ import annotations
 
@@ -11,15 +12,19 @@ from firmware_sim.drive import Drive
 from hil.config import axis_view
 
 
+def build_drives(bench: dict, bus: can.BusABC) -> list[Drive]:
+    """One Drive per axis of `bench` on `bus` (several axes share it through SharedBus)."""
+    nodes = [a["node_id"] for a in bench["axes"]]
+    if len(nodes) == 1:
+        return [Drive(bench, bus)]
+    shared = SharedBus(bus, nodes)
+    return [Drive(axis_view(bench, n), shared.port(n)) for n in nodes]
+
+
 def start_drive_thread(bench: dict, bus: can.BusABC) -> tuple[threading.Thread, dict]:
     """Run every axis of `bench` on `bus` (which the thread shuts down when its scenario ends).
     Returns (thread, {"drives": {node: Drive}, "summary": run_axes's, once it ends})."""
-    nodes = [a["node_id"] for a in bench["axes"]]
-    if len(nodes) == 1:
-        drives = [Drive(bench, bus)]
-    else:
-        shared = SharedBus(bus, nodes)
-        drives = [Drive(axis_view(bench, n), shared.port(n)) for n in nodes]
+    drives = build_drives(bench, bus)
     out: dict = {"drives": {d.codec.node: d for d in drives}}
 
     def target():

@@ -1,0 +1,180 @@
+"""The drive's receive side: every frame is decoded and checked, then acted on. Unknown ids are
+counted, wrong lengths and NaN, infinite or out-of-range values are rejected with an
+Error_Report (Bench_Drive, MUX_ERROR) and never acted on; another node's frames (and our own
+echo) are ignored. Gains go to the drive's GainsGate, Clear_Errors to its watchdog."""
+
+from __future__ import annotations
+
+import logging
+import math
+
+import can
+import numpy as np
+
+from hil.protocol import codec as P
+
+log = logging.getLogger("firmware_sim")
+TWO_PI = 2.0 * math.pi
+
+
+class FrameHandler:
+    """What one drive does with the frames it receives (counters: rx, rejected, unknown, ignored)."""
+
+    REQUESTS = ("Get_Encoder_Estimates", "Get_Iq")   # drive-sent messages a remote frame may request
+
+    def __init__(self, drive):
+        self.drive = drive
+
+    def poll(self, timeout: float = 0.0) -> None:
+        """Handle every frame already received; wait up to `timeout` (s) for the first one."""
+        bus = self.drive.bus
+        frame = bus.recv(timeout)
+        while frame is not None:
+            self.handle(frame)
+            frame = bus.recv(0.0)
+
+    def handle(self, frame: can.Message) -> None:
+        """Validate and act on one received frame. Never raises."""
+        d = self.drive
+        try:
+            # a remote request names a drive-sent message (Get_Iq, Get_Encoder_Estimates)
+            f = d.codec.decode(frame, sender=None if frame.is_remote_frame else "Host")
+        except P.ProtocolError as e:
+            self.reject(e.code, frame, str(e))
+            return
+        except Exception as e:  # a drive must survive anything on the wire
+            self.reject(P.BAD_VALUE, frame, f"undecodable: {e}")
+            return
+        if f is None or (frame.is_remote_frame and f.sender != "Host" and f.name not in self.REQUESTS):
+            d.counters["ignored"] += 1      # another node's, or our own echo (udp_multicast)
+            return
+        d.counters["rx"] += 1
+        d.watchdog.heard(f)
+        d.gate.heard(f)
+        if frame.is_remote_frame and f.name not in self.REQUESTS:
+            self.reject(P.BAD_VALUE, frame, f"remote frame for {f.name}: a command carries data")
+            return
+        try:
+            getattr(self, "_on_" + f.name.lower(), self._on_unhandled)(f)
+        except Exception as e:  # a handler's slip must not stop the firmware loop
+            log.exception("handling %s", f.name)
+            self.reject(P.BAD_VALUE, frame, f"{f.name}: {e}")
+
+    def reject(self, code: int, frame: can.Message, why: str) -> None:
+        """Count a refused frame and report it to the host (Error_Report)."""
+        counters = self.drive.counters
+        counters["rejected"] += 1
+        if code == P.UNKNOWN_ID:
+            counters["unknown"] += 1
+        log.warning("rejected frame 0x%X [%s]: %s", frame.arbitration_id, bytes(frame.data).hex(), why)
+        self.drive.send("Bench_Drive", {"Drive_Mux": P.MUX_ERROR, "Error_Code": code,
+                                        "Rejected_Id": frame.arbitration_id & 0xFFFF,
+                                        "Rejected_Count": counters["rejected"] & 0xFFFF,
+                                        "Unknown_Count": counters["unknown"] & 0xFFFF})
+
+    # ------------------------------------------------------------------ the handlers, by message
+    def _on_unhandled(self, f: P.Frame) -> None:
+        self.reject(P.UNKNOWN_ID, f.raw, f"{f.name} is not a command")
+
+    def _on_set_vel_gains(self, f: P.Frame) -> None:
+        self.drive.gate.on_gains(f, f.signals["Vel_Gain"], f.signals["Vel_Integrator_Gain"])
+
+    def _on_exact_gains(self, f: P.Frame) -> None:
+        self.drive.gate.on_gains(f, f.signals["X_Kp"], f.signals["X_Ki"])
+
+    def _on_answer_fd(self, f: P.Frame) -> None:
+        """The whole answer to a window in one CAN FD frame: gains (numbered, checked) unless
+        Ans_Keep_Gains, then what Cycle_Done does."""
+        self.drive.gate.on_answer(f)
+        self._window_answered(f, int(f.signals["Ans_Window_Seq"]))
+
+    def _on_bench_host(self, f: P.Frame) -> None:
+        d = self.drive
+        s = f.signals
+        mux = s["Host_Mux"]
+        if mux == P.HOST_GAINS_SEQ:
+            d.gate.arm(f)
+        elif mux == P.HOST_OPEN_LOOP:
+            v = s["Open_Loop_Voltage"]
+            u_limit = d.runner.plant.u_limit   # inf for an unsaturated source
+            if not P.finite(v):
+                self.reject(P.NOT_FINITE, f.raw, "open-loop voltage not finite")
+            elif abs(v) > u_limit:
+                self.reject(P.OUT_OF_BOUNDS, f.raw, f"open-loop voltage {v!r} V beyond the drive's +-{u_limit} V")
+            else:
+                d.runner.open_loop_v = float(v)
+        elif mux == P.HOST_CYCLE_DONE:
+            self._window_answered(f, int(s["Done_Window_Seq"]))
+
+    def _on_lockstep_sync(self, f: P.Frame) -> None:
+        """The fault layer ate this window's Cycle_Done: go on without an answer (lockstep)."""
+        self.drive.counters["lockstep_syncs"] += 1
+        self._window_answered(f, int(f.signals["X_Sync_Window_Seq"]))
+
+    def _window_answered(self, f: P.Frame, seq: int) -> None:
+        d = self.drive
+        if not d.lockstep:   # real time waits for nobody; that window is answered
+            if any(w == seq for w, _k in d.unanswered):
+                while d.unanswered.popleft()[0] != seq:
+                    pass
+            return
+        if seq == d.last_answered:
+            d.counters["repeated_answers"] += 1   # a repeat on the bus: answered already
+            return
+        if seq != d.awaited:
+            # an answer to a window not sent yet (or long gone) would let a later window pass unanswered
+            self.reject(P.BAD_VALUE, f.raw, f"Cycle_Done for window {seq}, awaiting {d.awaited}")
+            return
+        d.answered.add(seq)
+        d.last_answered = seq
+
+    def _on_set_axis_state(self, f: P.Frame) -> None:
+        d = self.drive
+        req = int(f.signals["Axis_Requested_State"])
+        if req not in (P.IDLE, P.CLOSED_LOOP, P.OPEN_LOOP):
+            self.reject(P.BAD_VALUE, f.raw, f"axis state {req} not supported")
+            return
+        if req == P.OPEN_LOOP and d.runner.plant.kind != "dc":
+            self.reject(P.BAD_VALUE, f.raw, "open-loop voltage mode needs the dc plant")
+            return
+        d.state = req
+
+    def _on_set_input_vel(self, f: P.Frame) -> None:
+        v = f.signals["Input_Vel"]
+        if not P.finite(v):
+            self.reject(P.NOT_FINITE, f.raw, "speed reference not finite")
+            return
+        lo, hi = P.signal_range("Bench_Drive", "Speed")   # a speed the drive could not report back
+        if not lo <= v * TWO_PI <= hi:
+            self.reject(P.OUT_OF_BOUNDS, f.raw, f"speed reference {v!r} rev/s outside [{lo}, {hi}] rad/s")
+            return
+        self.drive.runner.set_reference_from_now(float(v) * TWO_PI)
+
+    def _on_estop(self, f: P.Frame) -> None:
+        d = self.drive
+        d.axis_error |= P.ERROR_ESTOP_REQUESTED
+        d.state = P.IDLE
+
+    def _on_clear_errors(self, f: P.Frame) -> None:
+        self.drive._on_clear_errors(f)   # (the drive's method: benchmarks/bench_faults.py wraps it)
+
+    def _on_get_encoder_estimates(self, f: P.Frame) -> None:
+        if f.signals.get("remote"):
+            self.drive.send_heartbeat()
+        else:
+            self.reject(P.BAD_VALUE, f.raw, "Get_Encoder_Estimates is sent by the drive")
+
+    _on_heartbeat = _on_unhandled
+    _on_capture_fd = _on_unhandled
+    _on_lockstep_await = _on_unhandled
+    _on_bench_drive = _on_unhandled
+    _on_exact_sample = _on_unhandled
+    _on_exact_metrics = _on_unhandled
+
+    def _on_get_iq(self, f: P.Frame) -> None:
+        if not f.signals.get("remote"):
+            self.reject(P.BAD_VALUE, f.raw, "Get_Iq is sent by the drive")
+            return
+        x = self.drive.runner.x
+        i = float(np.hypot(x[2], x[3])) if self.drive.runner.plant.kind == "bldc" else float(x[0])
+        self.drive.send("Get_Iq", {"Iq_Setpoint": 0.0, "Iq_Measured": i})

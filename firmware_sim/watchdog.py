@@ -1,0 +1,71 @@
+"""The drive's host watchdog and its fallback. The host's frames feed it; when the host falls
+silent for longer than link.watchdog_timeout_s (simulated samples in lockstep, wall-clock s in
+real time) in closed loop, the drive holds its last good gains, flags the fault (Axis_Error
+0x800, Controller_Error_Flag) and keeps regulating until Clear_Errors."""
+
+from __future__ import annotations
+
+import logging
+import time
+
+from hil.protocol import codec as P
+
+log = logging.getLogger("firmware_sim")
+
+
+class Watchdog:
+    """One drive's watchdog: when the host was last heard, and the fallback it trips."""
+
+    def __init__(self, drive):
+        self.drive = drive
+        self.last_host_step = 0                   # sample of the last host frame that fed the watchdog
+        self.last_host_wall = time.monotonic()    # ... and its wall time (s, time.monotonic)
+        self.fallback = False
+        self.fallback_step: int | None = None
+        self.fallback_lag_s: float | None = None   # the drive's lag_s when it entered fallback
+        self.ise_at_fallback = 0.0
+
+    def heard(self, f: P.Frame) -> None:
+        """A host frame received: feed the watchdog with it (most do)."""
+        d = self.drive
+        # the watchdog is fed by the host's frames; in lockstep not by its heartbeat (sent on the
+        # wall clock, it means nothing in simulated time) nor by a Lockstep_Sync (sent by the bench)
+        if not (f.name == "Lockstep_Sync" or (d.lockstep and f.name == "Bench_Host"
+                                              and f.signals.get("Host_Mux") == P.HOST_HEARTBEAT)):
+            self.last_host_step = d.runner.k
+            self.last_host_wall = time.monotonic()
+
+    def check(self) -> None:
+        """Fall back (through Drive.enter_fallback) after more than watchdog_timeout_s of host
+        silence in closed loop."""
+        d = self.drive
+        timeout = d.link["watchdog_timeout_s"]
+        if d.lockstep:
+            silent = (d.runner.k - self.last_host_step) * d.dt > timeout
+        else:
+            silent = time.monotonic() - self.last_host_wall > timeout
+        if silent and not self.fallback and d.state == P.CLOSED_LOOP:
+            d.enter_fallback(f"no host frame for more than {timeout} s")
+
+    def enter_fallback(self, why: str) -> None:
+        """Hold the gains in use (gains awaiting their effect sample are dropped), flag the fault
+        and tell the host at once (a heartbeat)."""
+        d = self.drive
+        if not self.fallback:
+            self.fallback = True
+            self.fallback_step = d.runner.k
+            self.fallback_lag_s = d.lag_s
+            self.ise_at_fallback = d.runner.ise
+            d.axis_error |= P.ERROR_WATCHDOG_TIMER_EXPIRED
+            d.pending = None
+            log.warning("watchdog: %s; holding kp=%.4g ki=%.4g from sample %d", why, *d.runner.gains,
+                        d.runner.k)
+            d.send_heartbeat()
+
+    def clear_errors(self) -> None:
+        """Clear_Errors: the axis errors and the fallback."""
+        d = self.drive
+        d.axis_error = 0
+        if self.fallback:
+            log.info("fallback cleared at sample %d", d.runner.k)
+        self.fallback = False

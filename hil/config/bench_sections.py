@@ -1,0 +1,105 @@
+"""The sections of a bench config besides its run and axes: bus (bus_section), time mode, link,
+drive gain limits, realtime (a Linux rig's scheduling) and faults (the fault layer's settings)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from hil.config.loading import CONFIG_DIR, read_yaml
+from hil.config.schema import NONNEG, POS, Choice, ConfigError, Fields, Interval, Nullable, Number, Sequence, Spec
+
+TIME_MODES = ("lockstep", "realtime")
+LINK = Fields({
+    "bitrate": POS,
+    "data_bitrate": Nullable(POS),
+    "frames": Choice("classic", "fd"),      # fd: the window and the answer in CAN FD frames (Capture_FD, Answer_FD)
+    "quantization": Choice("wire", "exact"),
+    "model_latency": Choice(True, False),
+    "latency_compensation": Choice("none", "always", "reference_changes", "transients"),
+    "gains_take_effect": Choice("at_instant", "on_arrival"),
+    "host_allowance_s": NONNEG,
+    "heartbeat_period_s": POS,
+    "encoder_period_s": POS,
+    "metrics_every": Number(min=1, integer=True),
+    "host_heartbeat_period_s": POS,
+    "watchdog_timeout_s": POS,
+    "answer_timeout_s": POS,
+    "attach_timeout_s": POS,
+    "drive_timeout_s": POS,
+    "chunk_s": POS,
+    "capture_every_s": POS,
+    "clear_errors": Choice("auto", "never"),
+}, defaults={"clear_errors": "auto", "bitrate": 1_000_000, "data_bitrate": None, "frames": "classic",
+             "quantization": "wire",
+             "model_latency": True,
+             "latency_compensation": "transients", "gains_take_effect": "at_instant",
+             "host_allowance_s": 5.0e-4, "heartbeat_period_s": 0.1, "encoder_period_s": 0.01, "metrics_every": 10,
+             "host_heartbeat_period_s": 0.02,
+             "watchdog_timeout_s": 0.1, "answer_timeout_s": 2.0, "attach_timeout_s": 10.0,
+             "drive_timeout_s": 2.0, "chunk_s": 5.0e-4, "capture_every_s": 1.0e-3})
+DRIVE_LIMITS = Fields({"kp": Interval(NONNEG), "ki": Interval(NONNEG)},
+                      defaults={"kp": [0.0, 200.0], "ki": [0.0, 200.0]})
+# realtime.drive / realtime.host: a Linux rig's real-time settings for each side (hil.host.rtsched), off by default
+REALTIME_SIDE = Fields({"cpu_affinity": Nullable(Sequence(Number(min=0, integer=True))),
+                        "sched_fifo_priority": Nullable(Number(min=1, max=99, integer=True)),
+                        "lock_memory": Choice(True, False)},
+                       defaults={"cpu_affinity": None, "sched_fifo_priority": None, "lock_memory": False})
+REALTIME = Fields({"drive": REALTIME_SIDE, "host": REALTIME_SIDE}, defaults={"drive": None, "host": None})
+
+
+class MessageRef(Spec):
+    """A DBC message by name (Set_Vel_Gains) or a CAN id (an integer: node 0's id, or any id)."""
+
+    def check(self, value, path, file):
+        from hil.protocol.codec import database
+
+        names = [m.name for m in database().messages]
+        if isinstance(value, str) and value in names:
+            return value
+        if isinstance(value, int) and not isinstance(value, bool) and 0 <= value < 2**29:
+            return value
+        raise ConfigError(file, path, f"must be a message of drive.dbc ({', '.join(names)}) or a CAN id, got {value!r}")
+
+
+RATE = Number(min=0, max=1)
+# faults.drive_to_host / faults.host_to_drive: what the fault layer (hil.bus.faults) does to the
+# frames of one direction; times in s of the run (simulated in lockstep, since the start in real time)
+FAULT_DIRECTION = Fields({
+    "drop_rate": RATE, "drop_burst": Number(min=1, integer=True),
+    "duplicate_rate": RATE,
+    "reorder_rate": RATE, "reorder_window": Number(min=1, integer=True),
+    "corrupt_rate": RATE, "corrupt_mode": Choice("crc", "deliver"),
+    "delay_s": NONNEG, "jitter_s": NONNEG,
+    "messages": Nullable(Sequence(MessageRef())),
+    "silence": Fields({"at_s": Nullable(NONNEG), "for_s": NONNEG}, defaults={"at_s": None, "for_s": 0.0}),
+}, defaults={"drop_rate": 0.0, "drop_burst": 1, "duplicate_rate": 0.0, "reorder_rate": 0.0, "reorder_window": 1,
+             "corrupt_rate": 0.0, "corrupt_mode": "crc", "delay_s": 0.0, "jitter_s": 0.0, "messages": None,
+             "silence": None})
+FAULTS = Fields({
+    "seed": Nullable(Number(min=0, integer=True)),     # null: the run's seed
+    "drive_to_host": FAULT_DIRECTION, "host_to_drive": FAULT_DIRECTION,
+    # a babbling node: frames of id `id` at rate_hz from at_s for for_s; a lower id wins arbitration
+    "babble": Fields({"id": Number(min=0, max=0x7FF, integer=True), "rate_hz": NONNEG, "at_s": NONNEG,
+                      "for_s": NONNEG}, defaults={"id": 0, "rate_hz": 0.0, "at_s": 0.0, "for_s": 0.0}),
+}, defaults={"seed": None, "drive_to_host": None, "host_to_drive": None, "babble": None})
+
+
+def bus_section(ref, base: Path | None, file: str) -> tuple[dict, str]:
+    """(can.Bus arguments, source) of a bench's `bus`: a name (configs/bus/<name>.yaml), a path
+    (relative to `base` if not found as given) or a mapping; it must name its python-can interface."""
+    if isinstance(ref, dict):
+        bus, source = dict(ref), file
+    elif isinstance(ref, str) and ref:
+        path = Path(ref) if ref.endswith((".yaml", ".yml")) or "/" in ref else CONFIG_DIR / "bus" / f"{ref}.yaml"
+        if not path.is_absolute() and base is not None and not path.exists():
+            path = base / path
+        if not path.exists():
+            known = sorted(p.stem for p in (CONFIG_DIR / "bus").glob("*.yaml"))
+            raise ConfigError(str(path), "bus", f"no bus named {ref!r}; known: {', '.join(known)}")
+        bus, source = read_yaml(path), str(path)
+    else:
+        raise ConfigError(file, "bus", f"must be a bus name, a path or a mapping of can.Bus arguments, got {ref!r}")
+    if not isinstance(bus, dict) or not isinstance(bus.get("interface"), str):
+        raise ConfigError(source, "bus.interface",
+                          "missing: the python-can interface (virtual, udp_multicast, socketcan)")
+    return bus, source
