@@ -6,7 +6,7 @@ from __future__ import annotations
 from hil.campaign.jobs import FIXED, Campaign
 
 
-def _matrices(camp: Campaign, recs: list[dict], variant: str, key: str = "ise") -> tuple[dict, dict]:
+def matrices(camp: Campaign, recs: list[dict], variant: str, key: str = "ise") -> tuple[dict, dict]:
     """({condition: matrix[seed, strategy]} of the records' `key` (ise, ise_after_startup) over the seeds
     that have every strategy, {condition: seeds})."""
     import numpy as np
@@ -28,11 +28,11 @@ def analyse(camp: Campaign, recs: list[dict]) -> dict:
     from hil.campaign import stats
 
     primary = camp.variants[0]["name"]
-    groups, seeds = _matrices(camp, recs, primary)
+    groups, seeds = matrices(camp, recs, primary)
     names = camp.names
     out = {"variant": primary, "seeds": seeds, **stats.paper_tables(groups, names, camp.alpha)}
     # what the tuner controls: the ISE from the end of the first tuning period on (rad^2/s)
-    after, _ = _matrices(camp, recs, primary, "ise_after_startup")
+    after, _ = matrices(camp, recs, primary, "ise_after_startup")
     out["after_startup"] = {cond: {s: stats.descriptive(m[:, j]) for j, s in enumerate(names)}
                             for cond, m in after.items()}
     if camp.names != camp.strategies:
@@ -55,7 +55,7 @@ def analyse(camp: Campaign, recs: list[dict]) -> dict:
     if len(camp.variants) > 1:
         sweep = []
         for v in camp.variants:
-            g, _ = _matrices(camp, recs, v["name"])
+            g, _ = matrices(camp, recs, v["name"])
             for cond, m in g.items():
                 for j, s in enumerate(camp.strategies):
                     sweep.append({"variant": v["name"], "axis": v["axis"], "value": v["value"], "condition": cond,
@@ -75,7 +75,7 @@ def analyse(camp: Campaign, recs: list[dict]) -> dict:
     return out
 
 
-def _best_worst_jobs(camp: Campaign, recs: list[dict]) -> list[tuple[str, dict]]:
+def best_worst_jobs(camp: Campaign, recs: list[dict]) -> list[tuple[str, dict]]:
     primary = camp.variants[0]["name"]
     jobs = {j["key"]: j for j in camp.jobs}
     out = []

@@ -3,7 +3,7 @@ the fixed-commissioned / fixed-oracle jobs they give over every seed."""
 
 from __future__ import annotations
 
-from hil.campaign.jobs import Campaign, _job, _resolve
+from hil.campaign.jobs import Campaign, make_job, resolve
 
 
 def best_grid_gains(camp: Campaign, recs: list[dict]) -> dict:
@@ -31,12 +31,12 @@ def fixed_jobs(camp: Campaign, recs: list[dict]) -> list[dict]:
     jobs = []
     variant = camp.variants[0]
     for ci, cond in enumerate(camp.conditions):
-        template = _resolve(camp, camp.base_dir, cond, camp.seeds[0], camp.sets + variant["sets"],
+        template = resolve(camp, camp.base_dir, cond, camp.seeds[0], camp.sets + variant["sets"],
                             f"fixed baselines, conditions[{ci}] ({cond})")
         for name, g in (("fixed-commissioned", best[com]["gains"]), ("fixed-oracle", best[cond]["gains"])):
             camp.fixed_gains[(name, cond)] = list(g)
             for seed in camp.seeds:
-                jobs.append(_job(camp, dict(template, seed=seed), variant["name"], "fixed", cond, seed, list(g),
+                jobs.append(make_job(camp, dict(template, seed=seed), variant["name"], "fixed", cond, seed, list(g),
                                  name=name))
     return jobs
 

@@ -186,7 +186,7 @@ def config_hash(cfg: dict, strategy: str, gains) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
-def _resolve(camp: Campaign, base: Path, condition: str, seed: int, sets: list[str], where: str,
+def resolve(camp: Campaign, base: Path, condition: str, seed: int, sets: list[str], where: str,
              tuner: str | None = None) -> dict:
     try:
         return build_run(motor=camp.motor, scenario=condition, tuner=tuner or camp.tuner, seed=seed, sets=sets,
@@ -195,7 +195,7 @@ def _resolve(camp: Campaign, base: Path, condition: str, seed: int, sets: list[s
         raise ConfigError(camp.file, where, f"run config invalid: {e}") from None
 
 
-def _job(camp, cfg, variant, strategy, condition, seed, gains=None, name=None) -> dict:
+def make_job(camp, cfg, variant, strategy, condition, seed, gains=None, name=None) -> dict:
     """One run; `name` is its column in the tables (the strategy unless an entry or a fixed baseline)."""
     name = name or strategy
     key = f"{variant}/{name}/{condition}/{seed}"
@@ -211,21 +211,21 @@ def _expand(camp: Campaign, base: Path) -> list[dict]:
         sets = camp.sets + v["sets"]
         for ci, cond in enumerate(camp.conditions):
             where = f"variants[{vi}] ({v['name']}), conditions[{ci}] ({cond})"
-            templates = {t: _resolve(camp, base, cond, camp.seeds[0], sets, where, t)
+            templates = {t: resolve(camp, base, cond, camp.seeds[0], sets, where, t)
                          for t in sorted({e["tuner"] for e in camp.entries.values()})}
             for seed in camp.seeds:
                 for s in camp.strategies:
                     e = camp.entries[s]
                     cfg = dict(templates[e["tuner"]], seed=seed)
-                    jobs.append(_job(camp, cfg, v["name"], e["strategy"], cond, seed, name=s))
+                    jobs.append(make_job(camp, cfg, v["name"], e["strategy"], cond, seed, name=s))
     if camp.baseline:
         seed = camp.baseline["seed"]
         grid_conds = list(camp.conditions)
         if camp.baseline["commissioned"] and camp.baseline["commissioned"] not in grid_conds:
             grid_conds.append(camp.baseline["commissioned"])
         for ci, cond in enumerate(grid_conds):
-            cfg = _resolve(camp, base, cond, seed, camp.sets, f"baseline, conditions[{ci}] ({cond})")
+            cfg = resolve(camp, base, cond, seed, camp.sets, f"baseline, conditions[{ci}] ({cond})")
             for kp in camp.baseline["grid"]:
                 for ki in camp.baseline["grid"]:
-                    jobs.append(_job(camp, cfg, "fixed-grid", "fixed", cond, seed, [kp, ki]))
+                    jobs.append(make_job(camp, cfg, "fixed-grid", "fixed", cond, seed, [kp, ki]))
     return jobs

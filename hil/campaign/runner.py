@@ -21,7 +21,7 @@ import time
 from concurrent.futures import as_completed
 from pathlib import Path
 
-from hil.campaign.analysis import _best_worst_jobs, _matrices, analyse
+from hil.campaign.analysis import analyse, best_worst_jobs, matrices
 from hil.campaign.baselines import fixed_jobs
 from hil.campaign.executors import execute_recorded, make_executor, results, run_jobs, speed_traces
 from hil.campaign.jobs import ADAPTIVE, Campaign
@@ -89,11 +89,11 @@ def run_campaign(camp: Campaign, out_dir: str | Path | None = None, *, executor:
         complete = run["failed"] == 0 and len(recs) == len(camp.jobs)
         t1 = time.perf_counter()
         if figures and complete:
-            groups, _ = _matrices(camp, recs, analysis["variant"])
+            groups, _ = matrices(camp, recs, analysis["variant"])
             if camp.report["boxplot"] and groups:
                 T.boxplot(groups, camp.names, out / "ise_boxplot.png", analysis.get("baseline"))
                 files.append("ise_boxplot.png")
-                after, _ = _matrices(camp, recs, analysis["variant"], "ise_after_startup")
+                after, _ = matrices(camp, recs, analysis["variant"], "ise_after_startup")
                 if after:
                     T.boxplot(after, camp.names, out / "ise_after_startup_boxplot.png", None,
                               what="ISE after start-up", log=True)
@@ -111,7 +111,7 @@ def run_campaign(camp: Campaign, out_dir: str | Path | None = None, *, executor:
                 bw = out / "best_worst"
                 bw.mkdir(exist_ok=True)
                 futs = {}
-                for tag, job in _best_worst_jobs(camp, recs):
+                for tag, job in best_worst_jobs(camp, recs):
                     (bw / tag).mkdir(exist_ok=True)
                     futs[ex.submit(execute_recorded, job, str(bw / tag / "run.mcap"), str(bw / tag))] = (tag, job)
                 by_key = {r["key"]: r for r in recs}
