@@ -18,6 +18,7 @@ COMMANDS = {
     "budget": "budget",
     "record": "record",
     "audit": "audit",
+    "recover": "recover",
     "replay": "replay",
     "export": "export",
     "report": "report",

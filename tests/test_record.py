@@ -115,7 +115,12 @@ def test_audit_names_a_dropped_acknowledgement(bench_log, tmp_path):
     assert any("gains seq 99" in p and "never acknowledged" in p for p in a["problems"])
 
 
-def test_killed_run_leaves_a_readable_truncated_record(tmp_path):
+def test_killed_run_leaves_a_whole_record_that_audits_up_to_the_cut(tmp_path):
+    """SIGKILL of the host (the drive is a thread of it): its writer process sees its input close
+    and closes the file whole, so the `mcap` package's seeking reader opens it; the audit names
+    the cut and passes."""
+    from mcap.reader import make_reader
+
     path = tmp_path / "killed.mcap"
     proc = subprocess.Popen([*HIL, "bench", "--config", BENCH, "--spawn-drive", "--record", str(path)],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT)
@@ -124,15 +129,92 @@ def test_killed_run_leaves_a_readable_truncated_record(tmp_path):
         time.sleep(0.05)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
+    while time.monotonic() < t_end and not path.read_bytes().endswith(b"\x89MCAP0\r\n"):
+        time.sleep(0.05)   # the orphaned writer writes the summary section and the footer
     log = read_log(path)
-    assert log.truncated
+    assert not log.truncated and log.first("/summary") is None
     frames = log.topic("/can/frames")
     assert len(frames) > 1000
     for d in ("tx", "rx"):   # every frame up to the cut, none missing in between
         counters = [f["counter"] for f in frames if f["direction"] == d]
         assert counters == list(range(len(counters)))
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        n = sum(1 for _ in reader.iter_messages())
+    assert summary.statistics.message_count == n == sum(len(v) for v in log.messages.values())
     a = audit(log)
-    assert a["truncated"] and not a["corrupt"] and a["gaps"] == 0
+    assert a["ok"] and a["gaps"] == 0 and a["cut"]["why"].startswith("no /summary")
+    assert a["cut"]["last_cycle_step"] == log.topic("/tuner/cycles")[-1]["step"]
+    assert len(a["cut_off"]) <= 1 and a["unacked"] == 0   # at most the gains in flight at the kill
+
+
+def _cut(src: Path, dst: Path, fraction: float, tail: bytes = b"") -> None:
+    data = src.read_bytes()
+    dst.write_bytes(data[:int(len(data) * fraction)] + tail)
+
+
+@pytest.mark.parametrize("tail", [b"", bytes(4096)], ids=["cut", "cut-then-zeros"])
+def test_recover_rebuilds_a_file_any_reader_opens(bench_log, tmp_path, tail, capsys):
+    from mcap.exceptions import McapError
+    from mcap.reader import make_reader
+
+    cut, out = tmp_path / "cut.mcap", tmp_path / "whole.mcap"
+    _cut(bench_log, cut, 0.5, tail)
+    with open(cut, "rb") as f, pytest.raises(McapError):   # the cut file: no summary to seek
+        make_reader(f).get_summary()
+    assert main(["recover", str(cut), "-o", str(out), "--json"]) == 3   # a chunk was cut: data lost
+    said = json.loads(capsys.readouterr().out)
+    assert not said["lossless"] and not said["footer"] and (said["bytes_dropped"] or said["chunks_dropped"])
+    before = read_log(cut)
+    assert before.truncated
+    with open(out, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        msgs = [(ch.topic, m.log_time, m.data) for _s, ch, m in reader.iter_messages(log_time_order=False)]
+    assert summary.statistics.message_count == len(msgs) == said["messages"]
+    assert len(summary.chunk_indexes) > 0
+    kept = [(t, lt, json.dumps(o, separators=(",", ":")).encode()) for t, items in before.messages.items()
+            for lt, _seq, o in items]
+    assert sorted((t, lt) for t, lt, _d in msgs) == sorted((t, lt) for t, lt, _d in kept)   # every complete chunk
+    after = read_log(out)
+    assert not after.truncated and after.topic("/can/frames") == before.topic("/can/frames")
+    assert len(list(can.LogReader(str(out)))) == len(after.topic("/can/frames"))
+    a = audit(after)
+    assert a["ok"] and a["cut"]["why"].startswith("no /summary") and a["gaps"] == 0
+    assert main(["audit", str(cut)]) == 0 and main(["audit", str(cut), "--strict"]) == 1
+    assert "cut: no footer" in capsys.readouterr().out
+
+
+def test_recover_of_a_whole_file_is_lossless_and_of_garbage_fails(bench_log, tmp_path, capsys):
+    out = tmp_path / "same.mcap"
+    assert main(["recover", str(bench_log), "-o", str(out)]) == 0
+    assert read_log(out).messages.keys() == read_log(bench_log).messages.keys()
+    assert {t: len(v) for t, v in read_log(out).messages.items()} == \
+        {t: len(v) for t, v in read_log(bench_log).messages.items()}
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"not an mcap file at all")
+    capsys.readouterr()
+    assert main(["recover", str(junk), "-o", str(tmp_path / "x.mcap")]) == 1
+    assert "not an MCAP file" in capsys.readouterr().err
+
+
+def test_a_bad_chunk_is_dropped_and_the_rest_kept(bench_log, tmp_path, capsys):
+    """One chunk's bytes flipped in the middle of the file: that chunk is dropped (CRC), the walk
+    goes on, every other chunk is kept."""
+    from hil.record.recover import Recovered, scan
+
+    data = bytearray(bench_log.read_bytes())
+    rec = Recovered()
+    scan(bytes(data), rec)
+    whole = rec.chunks_kept
+    mid = data.index(b"zstd", len(data) // 3) + 40    # inside a chunk's compressed records
+    data[mid] ^= 0xFF
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    assert main(["recover", str(bad), "-o", str(tmp_path / "fixed.mcap"), "--json"]) == 3
+    said = json.loads(capsys.readouterr().out)
+    assert len(said["chunks_dropped"]) == 1 and said["chunks_kept"] == whole - 1 and said["footer"]
 
 
 @pytest.mark.parametrize("fmt,suffix", [("candump", ".log"), ("asc", ".asc"), ("blf", ".blf")])

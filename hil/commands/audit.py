@@ -8,8 +8,14 @@ its place in the record; a finding repeated (the same kind for the same message)
 with its count, problem_count counts them all. A record of several axes: one status line per
 node (its frames, cycles, unacked, deadline misses and problems), then the total's (with the
 bus's own findings, such as gaps in the recorder's counters); the JSON's `axes` holds one entry
-per node. --node N: that node's entry alone. Exit 0 when ok, 1 when a check failed or the file
-is truncated, 2 for a node the record has not (one line naming it).
+per node. --node N: that node's entry alone.
+
+A record cut by a crash (no footer, or no /summary: the run's process died) is audited up to the
+cut: the output names the cut (`cut`: why, the last frame's time, the last complete cycle) and
+lists the gains in flight at it (`cut_off`), which are not problems. `hil recover` makes a whole
+file of one without footer.
+Exit 0 when ok (a cut record too, when consistent up to the cut; --strict: 1 for a cut record),
+1 when a check failed, 2 for a node the record has not (one line naming it).
 """
 
 from __future__ import annotations
@@ -24,11 +30,25 @@ HELP = "check a run record: counters, acknowledgements, deadlines, bounds, recom
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("log", metavar="LOG.mcap")
     p.add_argument("--node", type=int, metavar="N", help="audit one axis (node id) of a record of several")
+    p.add_argument("--strict", action="store_true", help="exit 1 for a record cut by a crash, however consistent")
     p.add_argument("--json", action="store_true", help="print one JSON object")
 
 
-def _status(out: dict, truncated: bool) -> str:
-    return "ok" if out["ok"] else ("truncated" if truncated and not out["problem_count"] else "FAILED")
+def _status(out: dict, cut: bool) -> str:
+    return ("ok, cut" if cut else "ok") if out["ok"] else "FAILED"
+
+
+def _cut_lines(out: dict) -> list[str]:
+    c = out["cut"]
+    if c is None:
+        return []
+    where = (f"last complete cycle at step {c['last_cycle_step']} (t={c['last_cycle_t']} s)"
+             if c["last_cycle_step"] is not None else "no complete cycle")
+    t = f"{c['last_frame_after_s']:.3f} s into the record" if c["last_frame_after_s"] is not None else "n/a"
+    off = ", ".join(f"gains seq {g['gains_seq']}" + (f" of node {g['node']}" if len(out["axes"]) > 1 else "")
+                    for g in out["cut_off"])
+    return [f"  cut: {c['why']}; last frame {t}, {where}"] + ([f"  cut off (in flight at the cut): {off}"]
+                                                                     if off else [])
 
 
 def _node_line(log: str, a: dict, truncated: bool) -> str:
@@ -41,15 +61,15 @@ def run(args: argparse.Namespace) -> int:
     from hil.record.reader import read_log
 
     out = audit(read_log(args.log))
-    truncated = out["truncated"]
+    truncated = out["cut"] is not None
     if args.node is not None:
         entry = next((a for a in out["axes"] if a["node"] == args.node), None)
         if entry is None:
             raise ValueError(f"{args.log}: --node {args.node}: no such axis in the record (its nodes: "
                              f"{', '.join(str(a['node']) for a in out['axes']) or 'none'})")
-        entry = {**entry, "truncated": truncated}
+        entry = {**entry, "truncated": out["truncated"], "cut": out["cut"]}
         emit(entry, args.json, [_node_line(args.log, entry, truncated), *(f"  - {p}" for p in entry["problems"])])
-        return 0 if entry["ok"] else 1
+        return 0 if entry["ok"] and not (args.strict and truncated) else 1
     total = (f"{out['frames']} frames, {out['gaps']} gaps, {out['unacked']} unacked, "
              f"{out['deadline_misses']} deadline misses, {out['problem_count']} problems")
     if len(out["axes"]) > 1:
@@ -60,5 +80,5 @@ def run(args: argparse.Namespace) -> int:
     else:   # one axis: as before there were several
         lines = [f"{args.log}: {_status(out, truncated)}: {total}",
                  *(f"  - {p}" for p in out["problems"])]   # (a finding repeated: once, with its count)
-    emit(out, args.json, lines)
-    return 0 if out["ok"] else 1
+    emit(out, args.json, lines + _cut_lines(out))
+    return 0 if out["ok"] and not (args.strict and truncated) else 1

@@ -9,6 +9,11 @@ stopped with SIGINT (Ctrl-C) or until the drive ends its run, then prints its su
 It leaves the drive as it is: the last gains stay applied, nothing is reset. A drive that sends
 heartbeats but no capture windows (a stock ODrive has none) gets a clear message and exit 3: no
 tuning on missing data. Exit 1: the drive was lost.
+
+--record LOG.mcap records the tune as `hil bench --record` does (frames, signals, tuner cycles
+with their reasons, faults, config, summary); --record-split-s S rotates to LOG-001.mcap, ...
+every S seconds, each file whole on its own with a link to the previous one. SIGINT and SIGTERM
+end the tune and close the open file cleanly.
 """
 
 from __future__ import annotations
@@ -28,6 +33,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--node-id", type=int, help="CAN node id (overrides node_id; a multi-axis config: that axis)")
     p.add_argument("--nodes", metavar="N,M", help="the axes to tune, by node id (default: every axis of the config)")
     p.add_argument("--set", dest="sets", action="append", default=[], metavar="PATH=VALUE", help="override a field")
+    p.add_argument("--record", metavar="LOG.mcap", help="write the MCAP record (frames, cycles, config, summary)")
+    p.add_argument("--record-split-s", type=float, metavar="S",
+                   help="with --record: a new file every S seconds (LOG-001.mcap, ...), each whole on its own")
     p.add_argument("--extension-timeout", type=float, metavar="S",
                    help="seconds to wait for the first capture window (default: 3 tuning periods + 0.5 s)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -43,12 +51,22 @@ def run(args: argparse.Namespace) -> int:
 
     nodes = [args.node_id] if args.node_id is not None else parse_nodes(args.nodes)
     bench = load_bench(args.config, list(args.sets), nodes=nodes)
+    if args.record_split_s is not None and not args.record:
+        raise ValueError("--record-split-s needs --record")
+    recorder = _recorder(args, bench)   # (its writer process starts before the host's SCHED_FIFO, not under it)
     rtsched.apply(bench.get("realtime", {}).get("host"), "host", "hil tune")   # affinity, SCHED_FIFO, mlockall
     stop = threading.Event()
-    previous = signal.signal(signal.SIGINT, lambda *_: stop.set())
+    stopped_by: list[str] = []
+
+    def on_signal(signum, _frame):
+        stopped_by.append(signal.Signals(signum).name)
+        stop.set()
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     bus = open_bus(bench, host=True)
+    out = None
     try:
-        host = Hosts(bench, bus)
+        host = Hosts(bench, bus, recorder=recorder)
         try:
             host.attach()
             host.start()
@@ -61,10 +79,17 @@ def run(args: argparse.Namespace) -> int:
             print(f"hil tune: {e}", file=sys.stderr)
             return 1
         out = host.summary()
+        out["stopped_by"] = stopped_by[0] if stopped_by else "drive finished"
+        if recorder is not None:
+            out["log"] = getattr(recorder, "files", [args.record])
     finally:
-        signal.signal(signal.SIGINT, previous)
+        for s, handler in previous.items():
+            signal.signal(s, handler)
         bus.shutdown()
-    out["stopped_by"] = "SIGINT" if stop.is_set() else "drive finished"
+        if recorder is not None:
+            if out is not None:
+                recorder.summary(out)
+            recorder.finish()
     nodes = ", ".join(str(a["node_id"]) for a in out["axes"])
     emit(out, args.json, [
         f"tuned node(s) {nodes}: {out['cycles']} cycles, deadline misses {out['deadline_misses']}, "
@@ -79,3 +104,17 @@ def run(args: argparse.Namespace) -> int:
               + "; ".join(f"node {n}: {why}" for n, why in out["lost_nodes"].items()), file=sys.stderr)
         return 1
     return 0
+
+
+def _recorder(args: argparse.Namespace, bench: dict):
+    """The tune's record (None without --record): one file, or a new one every --record-split-s."""
+    if not args.record:
+        return None
+    from hil.record.split import SplitRecorder
+    from hil.record.writer import Recorder
+
+    kw = {"node_id": bench["node_id"] if len(bench["axes"]) == 1 else None,
+          "bus_channel": str(bench["bus"].get("channel", ""))}
+    rec = SplitRecorder(args.record, args.record_split_s, **kw) if args.record_split_s else Recorder(args.record, **kw)
+    rec.config(bench)
+    return rec

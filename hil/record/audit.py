@@ -9,7 +9,10 @@
 - each gains frame carries what the tuner decided (an altered payload differs);
 - the metrics recomputed from the record (cycles, deadline misses, frame counts, bus load, the
   drive's last reported ISE) match the recorded summary.
-A file cut short by a crash is reported as truncated, not corrupt.
+A record cut by a crash (a file without footer, or one that its writer closed after the run's
+process died: no /summary) is audited up to the cut. The cut is named (the last frame's time, the
+last complete cycle); gains sent after the last acknowledgement of their node were in flight at
+the cut and are listed as cut off, not as problems.
 
 A run with injected faults (the /faults channel, hil.bus.faults) audits ok when everything amiss is
 explained by them: an unacknowledged set of gains is injected when a recorded fault hit its
@@ -180,7 +183,9 @@ def audit(log: Log) -> dict:
     last_ise: float | None = None    # the last Metrics or Exact_Metrics of any node
     last_wire_ise: float | None = None   # the last Metrics (float32 ISE) of any node
     node_ise: dict[int, dict] = {}   # node -> {"wire": last Metrics ISE, "exact": last Exact_Metrics ISE}
-    for rec in frames:
+    set_pos: dict[tuple, int] = {}   # (node, gains seq) -> index of its gains frame in the record
+    last_ack_pos: dict[int, int] = {}   # node -> index of its last acknowledgement
+    for pos, rec in enumerate(frames):
         d = rec.get("direction") or "rx"    # (a record without directions: one stream)
         counter = rec.get("counter")
         if counter is not None:
@@ -222,6 +227,7 @@ def audit(log: Log) -> dict:
             exact = f.name == "Exact_Gains"
             sets[node, seq] = (s["X_Kp" if exact else "Vel_Gain"], s["X_Ki" if exact else "Vel_Integrator_Gain"],
                                counter, exact, f.name)
+            set_pos[node, seq] = pos
         elif f.name == "Answer_FD":
             if int(s["Ans_Keep_Gains"]) == 1:   # no new gains: its number and gains mean nothing
                 continue
@@ -229,6 +235,7 @@ def audit(log: Log) -> dict:
             pair_frames[node, seq] = [(m.arbitration_id, bytes(m.data).hex())]
             next_seq[node] = (seq + 1) & 0xFFFF
             sets[node, seq] = (s["Ans_Kp"], s["Ans_Ki"], counter, exact_fd, f.name)
+            set_pos[node, seq] = pos
         elif f.name == "Bench_Drive" and s.get("Drive_Mux") == P.MUX_METRICS:
             last_ise = last_wire_ise = float(s["ISE"])
             node_ise.setdefault(node, {})["wire"] = last_ise
@@ -239,6 +246,7 @@ def audit(log: Log) -> dict:
             ack = _ack_of(f)    # a Gains_Ack, or the one a Capture_FD part 0 carries
             if ack is not None:
                 acks[node, ack[0]] = ack[1:]
+                last_ack_pos[node] = pos
 
     seen = sorted({node for node, _d in per_node_frames} | {key[0] for key in sets} | {key[0] for key in acks})
     axes_nodes = nodes if nodes is not None else seen
@@ -250,7 +258,11 @@ def audit(log: Log) -> dict:
     def gains(key: tuple) -> str:
         return f"gains seq {key[1]}{of(key[0])}"
 
+    cut_why = _cut_why(log, summary, bool(frames or cycles))
+    cut = cut_why is not None
     unacked = sorted(key for key in sets if key not in acks)
+    cut_off = [key for key in unacked if cut and set_pos[key] > last_ack_pos.get(key[0], -1)]   # in flight
+    unacked = [key for key in unacked if key not in cut_off]
     injected = [key for key in unacked if key in acks_hit or any(p in hit for p in pair_frames.get(key, ()))]
     for key in unacked:
         if key not in injected:
@@ -350,7 +362,7 @@ def audit(log: Log) -> dict:
         mine = [key for key in unacked if key[0] == n]
         axes.append({
             "node": n,
-            "ok": not problems.count(n) and not log.truncated,
+            "ok": not problems.count(n),
             "frames": per_node_frames.get((n, "tx"), 0) + per_node_frames.get((n, "rx"), 0),
             "cycles": node_cycles.get(n, 0),
             "unacked": len(mine),
@@ -362,8 +374,10 @@ def audit(log: Log) -> dict:
             "unacked_by_injected_faults": sum(1 for key in injected if key[0] == n),
         })
     return {
-        "ok": not problems and not log.truncated,
+        "ok": not problems,
         "truncated": log.truncated,
+        "cut": _cut(log, frames, cycles, cut_why) if cut else None,
+        "cut_off": [{"node": n, "gains_seq": q} for n, q in cut_off],
         "corrupt": False,
         "frames": len(frames),
         "gaps": len(gaps),
@@ -379,6 +393,31 @@ def audit(log: Log) -> dict:
         "axes": axes,
         "bus_problems": problems.folded(None)[:50],   # the findings that belong to no node (counter gaps)
     }
+
+
+def _cut_why(log: Log, summary: dict, has_data: bool) -> str | None:
+    """Why the record ends before its run did (None: it holds the whole run): a crash, a split
+    into the next file, or a tune stopped by a signal (gains then in flight are not problems)."""
+    if log.truncated:
+        return "no footer: the writer stopped"
+    if not summary:
+        return "no /summary: the run's process stopped before its end" if has_data else None
+    nxt = (summary.get("split") or {}).get("next")
+    if nxt:
+        return f"split: the record goes on in {nxt}"
+    stopped = (summary.get("run") or summary).get("stopped_by")
+    return f"stopped by {stopped}" if stopped in ("SIGINT", "SIGTERM") else None
+
+
+def _cut(log: Log, frames: list, cycles: list, why: str) -> dict:
+    """Where a record was cut: why, the last frame's bus time (s) and the last complete cycle."""
+    last = cycles[-1] if cycles else None
+    return {"why": why,
+            "reader_stopped_at": log.error,
+            "last_frame_timestamp": frames[-1]["timestamp"] if frames else None,
+            "last_frame_after_s": frames[-1]["timestamp"] - frames[0]["timestamp"] if frames else None,
+            "last_cycle_step": last["step"] if last else None, "last_cycle_t": last.get("t") if last else None,
+            "last_cycle_node": last.get("node") if last else None}
 
 
 def _ack_of(f: P.Frame | None) -> tuple[int, int, int] | None:

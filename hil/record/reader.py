@@ -6,6 +6,7 @@ import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import zstandard
 from mcap.exceptions import McapError
 from mcap.reader import StreamReader
 from mcap.records import Channel, Footer, Message, Schema
@@ -44,7 +45,7 @@ def read_log(path: str | Path) -> Log:
                     log.messages.setdefault(topic, []).append((rec.log_time, rec.sequence, json.loads(rec.data)))
                 elif isinstance(rec, Footer):
                     seen_footer = True
-        except (McapError, EOFError, ValueError, KeyError) as e:
+        except (McapError, EOFError, ValueError, KeyError, zstandard.ZstdError) as e:   # (a cut or zeroed chunk)
             log.truncated = True
             log.error = f"{type(e).__name__}: {e}"
     if not seen_footer:

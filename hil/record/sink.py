@@ -8,6 +8,7 @@ in a few tens of ms beside a run. Items (plain values, built by writer.Recorder)
   ("cycle", time ns, record, states bytes, states shape, u bytes)
   ("trace", time ns, t0 s, columns, rows bytes, rows shape)
   ("json", topic, record, time ns)
+  ("metadata", name, {string: string})
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from __future__ import annotations
 import json
 import os
 import pickle
+import select
 import signal
 import struct
 import sys
@@ -24,6 +26,7 @@ from hil.record.schemas import CHANNELS, pack_bytes
 
 FLAG_EXTENDED, FLAG_REMOTE, FLAG_ERROR, FLAG_FD = 1, 2, 4, 8
 _LEN = struct.Struct("<I")
+CHUNK_MAX_AGE_S = 0.25   # a chunk reaches the disk at most this long (s) after its first message
 NODE_SHIFT, NODE_MASK = 5, 0x3F   # as hil.protocol.codec (not imported here: it loads cantools)
 
 
@@ -45,7 +48,7 @@ class Sink:
 
     def __init__(self, f, node_id: int | None, chunk_size: int, bus_channel: str):
         self._f = f
-        self._w = FastWriter(f, chunk_size=chunk_size)
+        self._w = FastWriter(f, chunk_size=chunk_size, max_age_s=CHUNK_MAX_AGE_S)
         self._w.start(profile="", library="hil-bench")
         self._ch = {}
         for topic, schema in CHANNELS.items():
@@ -74,6 +77,8 @@ class Sink:
         elif kind == "trace":
             _k, t_ns, t0, columns, rows, shape = item
             self._put("/plant/trace", {"t": t0, "columns": columns, "rows": pack_bytes(rows, shape)}, t_ns)
+        elif kind == "metadata":
+            self._w.add_metadata(item[1], item[2])
         else:   # ("json", topic, obj, t_ns)
             self._put(item[1], item[2], item[3])
 
@@ -110,22 +115,39 @@ class Sink:
         self._f.close()
 
     def abandon(self) -> None:
-        """The run's process is gone: keep what arrived (the open chunk too), no footer."""
-        self._w.flush_chunk()
-        self._f.close()
+        """The run's process is gone: keep what arrived and close the file whole (summary section,
+        footer), so that any MCAP reader opens it; it holds no /summary message, which tells a
+        reader that the run was cut (hil audit names the cut)."""
+        self.finish()
+
+    def tick(self, max_age_s: float) -> None:
+        """Write the open chunk if it is max_age_s old: a quiet run loses little more on a crash."""
+        if self._w.chunk_age_s() >= max_age_s:
+            self._w.flush_chunk()
 
 
 def _read_exact(f, n: int) -> bytes | None:
-    buf = f.read(n)
-    return buf if buf is not None and len(buf) == n else None
+    """n bytes from the unbuffered f, or None at the end of input."""
+    buf = bytearray()
+    while len(buf) < n:
+        part = f.read(n - len(buf))
+        if not part:
+            return None
+        buf += part
+    return bytes(buf)
 
 
 def serve(fd: int, node_id: int | None, chunk_size: int, bus_channel: str) -> int:
-    """Batches from stdin until an empty batch (finish) or end of input (the run died)."""
+    """Batches from stdin until an empty batch (finish) or end of input (the run died: the file is
+    closed whole all the same, exit 3). Between batches, the open chunk is written once it is
+    CHUNK_MAX_AGE_S old."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)   # the run's process decides when to stop
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)  # (a group's SIGTERM: the run's process closes us)
     sink = Sink(os.fdopen(fd, "wb"), node_id, chunk_size, bus_channel)
-    inp = sys.stdin.buffer
+    inp = os.fdopen(sys.stdin.fileno(), "rb", buffering=0)   # unbuffered: select() sees all that waits
     while True:
+        while not select.select([inp], [], [], CHUNK_MAX_AGE_S / 2)[0]:
+            sink.tick(CHUNK_MAX_AGE_S)
         head = _read_exact(inp, _LEN.size)
         body = _read_exact(inp, _LEN.unpack(head)[0]) if head is not None else None
         if body is None:

@@ -6,10 +6,12 @@ chunks and the index on the other core. The host flushes right after it has answ
 so even the hand-over overlaps the drive's simulation. With background=False (the python-can
 plug-in, or where a child process is not allowed) the same sink runs in process.
 
-If the run's process dies (SIGKILL), the writer sees its input close, writes the open chunk and
-stops without a footer: the record holds every batch handed over before the kill (at most
-BATCH_ITEMS items are lost) and reads as truncated. A killed writer loses its open chunk and the
-footer; reader.read_log recovers everything before that.
+If the run's process dies (SIGKILL), the writer sees its input close and closes the file whole
+(summary section and footer, but no /summary message): the record holds every batch handed over
+before the kill, any MCAP reader opens it, and `hil audit` names the cut. Items wait at most
+HANDOVER_S in the run's process and a chunk at most sink.CHUNK_MAX_AGE_S in the writer, so a crash
+loses at most half a second of the run. A killed writer loses its open chunk and the footer:
+reader.read_log reads everything before that, and `hil recover` rebuilds a whole file from it.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ from hil.record.sink import FLAG_ERROR, FLAG_EXTENDED, FLAG_FD, FLAG_REMOTE, Sin
 
 CHUNK_BYTES = 16 * 1024
 BATCH_ITEMS = 32            # items per hand-over to the writer process (one pipe write each)
+HANDOVER_S = 0.2            # ... or sooner, once the oldest item waiting is this old (s)
 PIPE_BYTES = 1 << 20        # the pipe holds this much while the writer starts (Linux F_SETPIPE_SZ)
 log = logging.getLogger("hil.record")
 
@@ -43,6 +46,7 @@ class Recorder:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         f = open(self.path, "wb")  # noqa: SIM115 - handed to the sink, which closes it
         self._pending: list[tuple] = []
+        self._oldest = 0.0          # time.monotonic() of the oldest item waiting
         self._failed = False
         self.bytes_written = 0
         self.closed = False
@@ -67,8 +71,15 @@ class Recorder:
         when the caller has them, for the next flush()."""
         flags = (FLAG_EXTENDED * m.is_extended_id | FLAG_REMOTE * m.is_remote_frame
                  | FLAG_ERROR * m.is_error_frame | FLAG_FD * m.is_fd)
-        self._pending.append(("frame", direction, m.arbitration_id, bytes(m.data), flags, m.dlc, m.channel,
-                              name, signals, float(m.timestamp or time.time())))
+        self._queue(("frame", direction, m.arbitration_id, bytes(m.data), flags, m.dlc, m.channel,
+                     name, signals, float(m.timestamp or time.time())))
+        if time.monotonic() - self._oldest >= HANDOVER_S:   # a quiet run: nothing else would flush
+            self.flush()
+
+    def _queue(self, item: tuple) -> None:
+        if not self._pending:
+            self._oldest = time.monotonic()
+        self._pending.append(item)
 
     def flush(self, force: bool = False) -> None:
         """Hand the queued items over: in process at once; to the writer process once
@@ -80,7 +91,7 @@ class Recorder:
             for item in pending:
                 self._sink.handle(item)
             return
-        if not force and len(self._pending) < BATCH_ITEMS:
+        if not force and len(self._pending) < BATCH_ITEMS and time.monotonic() - self._oldest < HANDOVER_S:
             return
         pending, self._pending = self._pending, []
         try:
@@ -112,11 +123,15 @@ class Recorder:
             "extra": cycle.extra,   # the tuner's reasons: proposed gains, kept, transient horizon
         }
         states, shape = array_bytes(window.states)
-        self._pending.append(("cycle", time.time_ns(), obj, states, shape, array_bytes(window.u)[0]))
+        self._queue(("cycle", time.time_ns(), obj, states, shape, array_bytes(window.u)[0]))
         self.flush()
 
     def _json(self, topic: str, obj: dict) -> None:
-        self._pending.append(("json", topic, obj, time.time_ns()))
+        self._queue(("json", topic, obj, time.time_ns()))
+
+    def metadata(self, name: str, data: dict[str, str]) -> None:
+        """An MCAP Metadata record (name and a string map), such as the link to a split's previous file."""
+        self._queue(("metadata", name, dict(data)))
 
     def config(self, cfg: dict) -> None:
         self._json("/config", cfg)
@@ -128,7 +143,7 @@ class Recorder:
     def trace(self, t0: float, columns: list[str], rows) -> None:
         """Rows (n, len(columns)) of the emulator's truth from t0 (s); t0 = -1: the overview."""
         raw, shape = array_bytes(rows)
-        self._pending.append(("trace", time.time_ns(), t0, list(columns), raw, shape))
+        self._queue(("trace", time.time_ns(), t0, list(columns), raw, shape))
 
     def summary(self, s: dict) -> None:
         self._json("/summary", s)
