@@ -42,13 +42,16 @@ def run_bench(bench: dict, config_path: str, sets: list[str], *, spawn: bool = F
     if record:
         from hil.record.writer import Recorder
 
-        # where the spare CPU is: with the drive in another process the host idles while the drive
-        # simulates, so it writes the record itself; with the drive in this process (virtual bus),
-        # a writer process takes the work off the interpreter both share
+        # where the spare CPU is: in lockstep with the drive in another process the host idles
+        # while the drive simulates, so it writes the record itself; with the drive in this process
+        # (virtual bus), a writer process takes the work off the interpreter both share; in real
+        # time a writer process keeps the record off the host's deadlines, and closes the file
+        # whole should the host die
         in_process_drive = spawn and bench["bus"]["interface"] == "virtual"
         one = len(bench["axes"]) == 1   # (several axes: the host hands every frame over decoded)
         recorder = Recorder(record, node_id=bench["node_id"] if one else None,
-                            bus_channel=str(bench["bus"].get("channel", "")), background=in_process_drive)
+                            bus_channel=str(bench["bus"].get("channel", "")),
+                            background=in_process_drive or bench["time_mode"] == "realtime")
         recorder.config(bench)
     bus = open_bus(bench, host=True)
     try:
