@@ -164,7 +164,6 @@ def run_realtime(drives: list) -> dict:
     at_instant = link["gains_take_effect"] == "at_instant"
     plans = {}   # node -> [its schedule, next capture sample, its effect sample] (-1: none left)
     for d in drives:
-        d._warm_window()
         it = iter(d.schedule)
         plans[d.codec.node] = [it, *next(it, (-1, -1))]
     t0 = time.monotonic()
@@ -230,6 +229,8 @@ def run_axes(drives: list, start_timeout_s: float = 30.0) -> dict:
     """Wait for the host to start the axes, run their scenarios together, report each end.
     Returns {"axes": [each Drive.summary], "started", "cpu_s", "cpu_pct", "wall_s", "realtime"}."""
     t0 = time.perf_counter()
+    for d in drives:   # before the first heartbeat: a cold numba cache compiles here, not in the run
+        d._warm_window()
     started = wait_for_starts(drives, start_timeout_s)
     if not started:
         log.error("no start command within %.1f s", start_timeout_s)

@@ -45,10 +45,18 @@ def _cut_lines(out: dict) -> list[str]:
     where = (f"last complete cycle at step {c['last_cycle_step']} (t={c['last_cycle_t']} s)"
              if c["last_cycle_step"] is not None else "no complete cycle")
     t = f"{c['last_frame_after_s']:.3f} s into the record" if c["last_frame_after_s"] is not None else "n/a"
-    off = ", ".join(f"gains seq {g['gains_seq']}" + (f" of node {g['node']}" if len(out["axes"]) > 1 else "")
-                    for g in out["cut_off"])
-    return [f"  cut: {c['why']}; last frame {t}, {where}"] + ([f"  cut off (in flight at the cut): {off}"]
-                                                                     if off else [])
+    return [f"  cut: {c['why']}; last frame {t}, {where}"]
+
+
+def _cut_off_lines(out: dict) -> list[str]:
+    """The gains in flight at the cut or at a drive's restart (never acknowledged: not problems)."""
+    lines = []
+    for at in ("the cut", "a drive restart"):
+        off = ", ".join(f"gains seq {g['gains_seq']}" + (f" of node {g['node']}" if len(out["axes"]) > 1 else "")
+                        for g in out["cut_off"] if g["at"] == at)
+        if off:
+            lines.append(f"  cut off (in flight at {at}): {off}")
+    return lines
 
 
 def _node_line(log: str, a: dict, truncated: bool) -> str:
@@ -80,5 +88,5 @@ def run(args: argparse.Namespace) -> int:
     else:   # one axis: as before there were several
         lines = [f"{args.log}: {_status(out, truncated)}: {total}",
                  *(f"  - {p}" for p in out["problems"])]   # (a finding repeated: once, with its count)
-    emit(out, args.json, lines + _cut_lines(out))
+    emit(out, args.json, lines + _cut_lines(out) + _cut_off_lines(out))
     return 0 if out["ok"] and not (args.strict and truncated) else 1

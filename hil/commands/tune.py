@@ -6,6 +6,9 @@ Attaches to the configured node (every axis of a multi-axis config, one tuner ea
 0,1,2` picks some), starts it in closed loop, answers every capture window with new gains until
 stopped with SIGINT (Ctrl-C) or until the drive ends its run, then prints its summary and exits
 0. A node that does not answer is reported by id while the others carry on (exit 1 at the end).
+A drive that falls silent (link.drive_timeout_s) is waited for up to --drive-timeout S: when it
+comes back (a restart, a reboot: heartbeats from the same node) the host attaches again and
+tunes on; the summary's `drive_restarts` names each gap. After S s it is lost (exit 1).
 It leaves the drive as it is: the last gains stay applied, nothing is reset. A drive that sends
 heartbeats but no capture windows (a stock ODrive has none) gets a clear message and exit 3: no
 tuning on missing data. Exit 1: the drive was lost.
@@ -33,6 +36,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--node-id", type=int, help="CAN node id (overrides node_id; a multi-axis config: that axis)")
     p.add_argument("--nodes", metavar="N,M", help="the axes to tune, by node id (default: every axis of the config)")
     p.add_argument("--set", dest="sets", action="append", default=[], metavar="PATH=VALUE", help="override a field")
+    p.add_argument("--drive-timeout", type=float, default=10.0, metavar="S",
+                   help="how long to wait for a silent drive to come back before it is lost (default 10 s)")
     p.add_argument("--record", metavar="LOG.mcap", help="write the MCAP record (frames, cycles, config, summary)")
     p.add_argument("--record-split-s", type=float, metavar="S",
                    help="with --record: a new file every S seconds (LOG-001.mcap, ...), each whole on its own")
@@ -51,6 +56,8 @@ def run(args: argparse.Namespace) -> int:
 
     nodes = [args.node_id] if args.node_id is not None else parse_nodes(args.nodes)
     bench = load_bench(args.config, list(args.sets), nodes=nodes)
+    if args.drive_timeout < 0:
+        raise ValueError(f"--drive-timeout must be >= 0, got {args.drive_timeout}")
     if args.record_split_s is not None and not args.record:
         raise ValueError("--record-split-s needs --record")
     recorder = _recorder(args, bench)   # (its writer process starts before the host's SCHED_FIFO, not under it)
@@ -71,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
             host.attach()
             host.start()
             wait = args.extension_timeout or 3 * bench["run"]["tuner"]["period_s"] + 0.5
-            host.run(stop=stop, require_windows_s=wait)
+            host.run(stop=stop, require_windows_s=wait, come_back_s=args.drive_timeout)
         except NotABenchDrive as e:
             print(f"hil tune: {e}", file=sys.stderr)
             return 3

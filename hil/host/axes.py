@@ -34,8 +34,11 @@ class Hosts:
         """hosts: the Host of each node, made already (default: one per axis of bench)."""
         self.bench = bench
         self.bus = bus
+        self.recorder = recorder
         self.hosts: dict[int, Host] = hosts if hosts is not None else {
             a["node_id"]: Host(axis_view(bench, a["node_id"]), bus, recorder=recorder) for a in bench["axes"]}
+        self.earlier: dict[int, list[dict]] = {}   # node -> the summaries of its hosts before a drive restart
+        self.restarts: list[dict] = []     # each drive that fell silent and came back (wall times, s)
         self.lost: dict[int, str] = {}     # node -> why it left the run (no heartbeat, silent, no windows)
         self.foreign = 0                   # frames of nodes no axis of ours has
         self.t_start: float | None = None
@@ -78,32 +81,68 @@ class Hosts:
         self.lost[node] = why
         self.hosts[node].link.stop_heartbeat()
 
-    def run(self, stop: threading.Event | None = None, require_windows_s: float | None = None) -> None:
+    def _reattach(self, node: int, since: float) -> Host:
+        """A new Host for a drive that came back (restarted): the old one's figures are kept for
+        the summary, the gains numbering goes on (each (node, gains seq) stays one in the record)."""
+        old = self.hosts[node]
+        self.earlier.setdefault(node, []).append(old.summary())
+        new = Host(old.bench, self.bus, recorder=self.recorder)
+        new.gains_seq = old.gains_seq
+        self.hosts[node] = new
+        self.restarts.append({"node": node, "lost_at": since, "back_at": time.time()})
+        log.warning("node %d is back after %.2f s: attached again", node, time.time() - since)
+        new.start()
+        return new
+
+    def run(self, stop: threading.Event | None = None, require_windows_s: float | None = None,
+            come_back_s: float = 0.0) -> None:
         """Serve every axis until its scenario ends (or `stop` is set). A node that falls silent
-        is reported and left; DriveLost when all are silent, NotABenchDrive when no node sends
-        capture windows (with require_windows_s)."""
+        is reported and, with come_back_s, waited for that long: a heartbeat from it then attaches
+        again (a restarted drive); else it is left. DriveLost when all are silent, NotABenchDrive
+        when no node sends capture windows (with require_windows_s)."""
         drive_timeout = self.bench["link"]["drive_timeout_s"]
-        t_attach = time.monotonic()
+        t_attach = dict.fromkeys(self.hosts, time.monotonic())
         live = {n: h for n, h in self.hosts.items() if n not in self.lost}
+        waiting: dict[int, tuple[float, float]] = {}   # node -> (monotonic, wall) when it fell silent
         try:
-            while live and not (stop is not None and stop.is_set()):
+            while (live or waiting) and not (stop is not None and stop.is_set()):
                 m = self.bus.recv(0.05)
                 h = self._host_of(m)
                 if h is not None and live.get(h.link.codec.node) is h:
+                    t_busy = time.monotonic()
                     f = h.link.accept(m)
                     if f is not None and h._on_frame(f):
                         live.pop(f.node)
+                    busy = time.monotonic() - t_busy
+                    for other in live.values():
+                        other.link.excuse(busy)
+                elif h is not None and h.link.codec.node in waiting:
+                    f = h.link.accept(m)
+                    if f is not None and f.name == "Heartbeat":
+                        node = f.node
+                        live[node] = self._reattach(node, waiting.pop(node)[1])
+                        t_attach[node] = time.monotonic()
                 now = time.monotonic()
+                for node, (since, _wall) in list(waiting.items()):
+                    if now - since > come_back_s:
+                        waiting.pop(node)
+                        self._drop(node, f"silent for more than {drive_timeout} s and not back within "
+                                         f"{come_back_s} s (stopped or crashed?)")
                 for node, h in list(live.items()):
                     if now - h.link.last_rx_wall > drive_timeout:
                         live.pop(node)
-                        if h._scenario_over():
+                        if come_back_s > 0 and not h._scenario_over():
+                            log.warning("node %d silent for more than %s s: waiting up to %s s for it to come back",
+                                        node, drive_timeout, come_back_s)
+                            h.link.stop_heartbeat()
+                            waiting[node] = (now, time.time() - (now - h.link.last_rx_wall))
+                        elif h._scenario_over():
                             log.warning("node %d fell silent after the last window of its scenario: its end-of-run "
                                         "heartbeats were lost; its run is over", node)
                             h.result.done = True
                         else:
                             self._drop(node, f"silent for more than {drive_timeout} s (stopped or crashed?)")
-                    elif require_windows_s and h._windows_seen() == 0 and now - t_attach > require_windows_s:
+                    elif require_windows_s and h._windows_seen() == 0 and now - t_attach[node] > require_windows_s:
                         live.pop(node)
                         self._drop(node, f"answers heartbeats but sent no capture window in {require_windows_s:.2f} s: "
                                          "it does not speak the hil-bench extensions (a stock ODrive?)")
@@ -117,14 +156,21 @@ class Hosts:
             raise DriveLost(f"drive(s) at node(s) {_ids(self.lost)} silent: "
                             + "; ".join(f"node {n}: {why}" for n, why in sorted(self.lost.items())))
 
+    def _restarts(self) -> dict:
+        """`drive_restarts` (node, lost_at and back_at: wall clock s) when a drive came back."""
+        return {"drive_restarts": list(self.restarts)} if self.restarts else {}
+
+    def _merged(self, node: int) -> dict:
+        return _merge(self.hosts[node].summary(), self.earlier.get(node, []))
+
     def summary(self) -> dict:
         """One axis: its Host.summary (and `axes`, its entry). Several: the totals, `axes` (one
         entry per node) and `lost_nodes`."""
-        per = {node: h.summary() for node, h in self.hosts.items()}
+        per = {node: self._merged(node) for node in self.hosts}
         axes = [{"node_id": node, **{k: s[k] for k in AXIS_KEYS},
                  **({"lost": self.lost[node]} if node in self.lost else {})} for node, s in per.items()]
         if len(self.bench["axes"]) == 1 and per:
-            return {**next(iter(per.values())), "axes": axes}
+            return {**next(iter(per.values())), "axes": axes, **self._restarts()}
         ss = list(per.values())
         wall = time.perf_counter() - self.t_start if self.t_start else 0.0
         cpu = ss[0]["host"]["cpu_s"] if ss else 0.0    # (one process: every Host measures the same CPU)
@@ -145,11 +191,23 @@ class Hosts:
             "foreign_frames": self.foreign,
             "axes": axes,
             "lost_nodes": {str(n): why for n, why in sorted(self.lost.items())},
+            **self._restarts(),
         }
         faults = [s["faults"] for s in ss if "faults" in s]
         if faults:
             out["faults"] = faults[0]   # (one fault layer for the bus)
         return out
+
+
+def _merge(now: dict, before: list[dict]) -> dict:
+    """One node's summary over its drive's restarts: counts and frames summed, the rest now's."""
+    if not before:
+        return now
+    out = dict(now)
+    for k in SUMMED:
+        out[k] = now[k] + sum(b[k] for b in before)
+    out["frames"] = {k: now["frames"][k] + sum(b["frames"][k] for b in before) for k in now["frames"]}
+    return out
 
 
 def run_one(host: Host, stop: threading.Event | None = None, require_windows_s: float | None = None) -> HostResult:

@@ -30,9 +30,14 @@ class DriveLink:
         self.data_bitrate = data_bitrate
         self.counters = {"tx": 0, "rx": 0, "rejected": 0, "ignored": 0, "tx_errors": 0}
         self.busy_s = 0.0          # worst-case bus time of every frame seen (s)
-        self.last_rx_wall = time.monotonic()
+        self.last_rx_wall = time.monotonic()   # (s, monotonic) moved on by the host's busy time: see excuse
         self._hb_task = None
         self.on_frame = None       # optional callback(direction, can.Message, name, signals) for recorders
+
+    def excuse(self, busy_s: float) -> None:
+        """The host did not listen for busy_s (s), busy with a frame: the drive's silence is
+        counted in listening time, so a slow cycle (a cold numba cache) is not a silent drive."""
+        self.last_rx_wall += busy_s
 
     def _account(self, m: can.Message) -> None:
         self.busy_s += frame_time_s(len(m.data), self.bitrate, extended=m.is_extended_id, fd=m.is_fd,

@@ -262,7 +262,11 @@ def audit(log: Log) -> dict:
     cut = cut_why is not None
     unacked = sorted(key for key in sets if key not in acks)
     cut_off = [key for key in unacked if cut and set_pos[key] > last_ack_pos.get(key[0], -1)]   # in flight
-    unacked = [key for key in unacked if key not in cut_off]
+    restarts = (summary.get("run") or summary).get("drive_restarts") or []
+    lost_in_restart = [key for key in unacked if key not in cut_off and any(
+        r["node"] == key[0] and r["lost_at"] - 0.1 <= frames[set_pos[key]]["timestamp"] <= r["back_at"]
+        for r in restarts)]   # sent to a drive that had died (or was dying): its restart ate them
+    unacked = [key for key in unacked if key not in cut_off and key not in lost_in_restart]
     injected = [key for key in unacked if key in acks_hit or any(p in hit for p in pair_frames.get(key, ()))]
     for key in unacked:
         if key not in injected:
@@ -290,6 +294,7 @@ def audit(log: Log) -> dict:
         if key in window_step:
             missed[key[0]] += 1
     misses = sum(missed.values())
+    in_flight = Counter(key[0] for key in cut_off + lost_in_restart if key in window_step)   # the host counts them
     for c in cycles:
         key = (cycle_node(c), c.get("gains_seq"))
         if key[1] is None or key not in sets:
@@ -318,9 +323,10 @@ def audit(log: Log) -> dict:
         if summary.get("cycles") is not None and summary["cycles"] != len(cycles):
             problems.add(("summary", "cycles"),
                          f"summary says {summary['cycles']} cycles, the record holds {len(cycles)}")
-        if frames and summary.get("deadline_misses") is not None and summary["deadline_misses"] != misses:
+        host_misses = misses + sum(in_flight.values())
+        if frames and summary.get("deadline_misses") is not None and summary["deadline_misses"] != host_misses:
             problems.add(("summary", "deadline_misses"),
-                         f"summary says {summary['deadline_misses']} deadline misses, the record shows {misses}")
+                         f"summary says {summary['deadline_misses']} deadline misses, the record shows {host_misses}")
         if frames and "frames" in summary:
             for d in ("tx", "rx"):
                 if summary["frames"][d] != expected[d]:
@@ -345,7 +351,7 @@ def audit(log: Log) -> dict:
             mine = node_recomputed(n)
             checks = [("cycles", entry.get("cycles"), mine["cycles"], "cycles")]
             if frames:
-                checks.append(("deadline_misses", entry.get("deadline_misses"), mine["deadline_misses"],
+                checks.append(("deadline_misses", entry.get("deadline_misses"), mine["deadline_misses"] + in_flight[n],
                                "deadline misses"))
                 checks += [(d, (entry.get("frames") or {}).get(d), mine[d], f"{d} frames") for d in ("tx", "rx")]
             if mine["ise_from_metrics"] is not None:
@@ -377,7 +383,8 @@ def audit(log: Log) -> dict:
         "ok": not problems,
         "truncated": log.truncated,
         "cut": _cut(log, frames, cycles, cut_why) if cut else None,
-        "cut_off": [{"node": n, "gains_seq": q} for n, q in cut_off],
+        "cut_off": [{"node": n, "gains_seq": q, "at": "the cut"} for n, q in cut_off]
+        + [{"node": n, "gains_seq": q, "at": "a drive restart"} for n, q in lost_in_restart],
         "corrupt": False,
         "frames": len(frames),
         "gaps": len(gaps),
