@@ -294,7 +294,10 @@ class Drive:
             self.awaited = None
 
     def _warm_window(self) -> None:
-        """Encode one window unsent, so the first real one is not slowed by first-call costs."""
+        """Encode one window unsent, so the first real one is not slowed by first-call costs
+        (a BLDC drive's: the DC motor is identified open loop, with no capture windows)."""
+        if self.runner.plant.kind != "bldc":
+            return
         states, u = self.runner.window()
         P.window_frames(self.codec, 0, self.runner.k, states, u, self.exact)
 

@@ -258,7 +258,7 @@ def audit(log: Log) -> dict:
     def gains(key: tuple) -> str:
         return f"gains seq {key[1]}{of(key[0])}"
 
-    cut_why = _cut_why(log, summary, bool(frames or cycles))
+    cut_why = _cut_why(log, summary, bool(cfg) and bool(frames or cycles))
     cut = cut_why is not None
     unacked = sorted(key for key in sets if key not in acks)
     cut_off = [key for key in unacked if cut and set_pos[key] > last_ack_pos.get(key[0], -1)]   # in flight
@@ -402,13 +402,15 @@ def audit(log: Log) -> dict:
     }
 
 
-def _cut_why(log: Log, summary: dict, has_data: bool) -> str | None:
+def _cut_why(log: Log, summary: dict, has_run: bool) -> str | None:
     """Why the record ends before its run did (None: it holds the whole run): a crash, a split
-    into the next file, or a tune stopped by a signal (gains then in flight are not problems)."""
+    into the next file, or a tune stopped by a signal (gains then in flight are not problems).
+    has_run: a run's record (config and data): without a summary, its process stopped early (a
+    passive log, with no config, never has one)."""
     if log.truncated:
         return "no footer: the writer stopped"
     if not summary:
-        return "no /summary: the run's process stopped before its end" if has_data else None
+        return "no /summary: the run's process stopped before its end" if has_run else None
     nxt = (summary.get("split") or {}).get("next")
     if nxt:
         return f"split: the record goes on in {nxt}"
