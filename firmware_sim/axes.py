@@ -16,9 +16,9 @@ import time
 from collections import deque
 
 import can
-import numpy as np
 
 from hil.protocol import codec as P
+from hil.streamstats import Percentiles
 
 log = logging.getLogger("firmware_sim")
 
@@ -169,7 +169,7 @@ def run_realtime(drives: list) -> dict:
     t0 = time.monotonic()
     overruns = 0
     lag_s = 0.0
-    lags = []    # per event: how far the wall clock had passed its simulated time (s)
+    lags = Percentiles()    # per event: how far the wall clock had passed its simulated time (ms)
     k = 0
     while True:
         live = [d for d in drives if not d.runner.done]
@@ -191,7 +191,7 @@ def run_realtime(drives: list) -> dict:
             d.runner.advance_to(target)
         k = target
         delay = t0 + k * dt - time.monotonic()
-        lags.append(max(0.0, -delay))
+        lags.add(1e3 * max(0.0, -delay))
         if delay > 0:
             time.sleep(delay)
         elif delay < -link["chunk_s"]:
@@ -213,10 +213,7 @@ def run_realtime(drives: list) -> dict:
                     seq = d.send_window()
                     d.unanswered.append((seq, plan[2] if at_instant else r.k))
                 plan[1:] = next(plan[0], (-1, -1))
-    lag_ms = np.array(lags or [0.0]) * 1e3
-    figures = {"lag_ms": {"p50": round(float(np.percentile(lag_ms, 50)), 3),
-                          "p99": round(float(np.percentile(lag_ms, 99)), 3),
-                          "max": round(float(lag_ms.max()), 3)},
+    figures = {"lag_ms": {k: round(v, 3) for k, v in lags.stats().items()},
                "overruns": overruns, "behind_ms": round(lag_s * 1e3, 3)}
     for d in drives:
         d.realtime = figures

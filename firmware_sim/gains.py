@@ -13,6 +13,8 @@ import numpy as np
 
 from hil.protocol import codec as P
 
+APPLIED_KEPT = 8192   # gains applied kept by number (41 s of 5 ms cycles)
+
 log = logging.getLogger("firmware_sim")
 
 
@@ -29,7 +31,8 @@ class GainsGate:
         self.last_seq: int | None = None        # number of the last gains accepted
         self.pending: tuple[int, float, float] | None = None   # (seq, kp, ki) awaiting its effect step
         self.hold_until: int | None = None   # real time: held gains take effect at this sample
-        self.applied: list[tuple[int, int, float, float]] = []   # (seq, sample, kp, ki) of every gains applied
+        # (seq, sample, kp, ki) of the last APPLIED_KEPT gains applied (a drive may run all day)
+        self.applied: deque[tuple[int, int, float, float]] = deque(maxlen=APPLIED_KEPT)
         self.ack_outbox: deque[tuple[int, int, int]] = deque()   # (seq, result, effect sample) for the next window
 
     # ------------------------------------------------------------------ numbering

@@ -17,7 +17,6 @@ from hil.config import axis_view
 from hil.host.axis import Host, HostResult, NotABenchDrive
 from hil.host.link import DriveLost
 from hil.protocol import codec as P
-from hil.tuner.catscg import cycle_stats
 
 log = logging.getLogger("hil.host")
 
@@ -160,6 +159,11 @@ class Hosts:
         """`drive_restarts` (node, lost_at and back_at: wall clock s) when a drive came back."""
         return {"drive_restarts": list(self.restarts)} if self.restarts else {}
 
+    def _cycle_us(self) -> dict:
+        """p50, p99, max of every axis's cycles (us), those before a drive restart not included."""
+        ps = [h.result.cycle_us for h in self.hosts.values()]
+        return ps[0].merged(ps[1:]).stats() if ps else {"p50": 0.0, "p99": 0.0, "max": 0.0}
+
     def _merged(self, node: int) -> dict:
         return _merge(self.hosts[node].summary(), self.earlier.get(node, []))
 
@@ -182,7 +186,7 @@ class Hosts:
             **{k: sum(s[k] for s in ss) for k in SUMMED},
             "frames": {k: sum(s["frames"][k] for s in ss) for k in ("tx", "rx", "rejected", "lost")},
             "bus_load_pct": 100.0 * busy / sim_s if sim_s else 0.0,
-            "cycle_us": cycle_stats([c.total_us for h in self.hosts.values() for c in h.result.cycles]),
+            "cycle_us": self._cycle_us(),
             "time_mode": self.bench["time_mode"], "quantization": self.bench["link"]["quantization"],
             "frames_kind": self.bench["link"]["frames"],
             "done": bool(ss) and all(s["done"] for s in ss) and not self.lost,

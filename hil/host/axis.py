@@ -19,8 +19,9 @@ from hil.host.link import DriveLink, DriveLost
 from hil.protocol import codec as P
 from hil.protocol.budget import answer_latency_steps
 from hil.protocol.schedule import tuning_steps
+from hil.streamstats import Percentiles
 from hil.sysinfo import cpu_steal_s
-from hil.tuner.catscg import Catscg, Cycle, cycle_stats
+from hil.tuner.catscg import Catscg
 
 log = logging.getLogger("hil.host")
 
@@ -60,16 +61,24 @@ def tuner_lead(bench: dict) -> tuple[float, str]:
     return steps * bench["run"]["tuner"]["dt_s"], mode
 
 
+KEEP = 4096   # gains kept by number (20 s of 5 ms cycles); older ones live on in the counts only
+
+
 @dataclass
 class HostResult:
+    """What a run has done so far, in memory that stops growing (a tune may run all day)."""
+
     ise: float | None = None
     ise_exact: float | None = None
     last_sample: int = 0
-    cycles: list[Cycle] = field(default_factory=list)
+    cycles: int = 0
+    cycle_us: Percentiles = field(default_factory=Percentiles)
     windows: int = 0
     clipped_windows: int = 0
-    acks: dict = field(default_factory=dict)        # gains seq -> (result, effect sample)
-    sent: dict = field(default_factory=dict)        # gains seq -> (window end sample, kp, ki)
+    acks: dict = field(default_factory=dict)        # gains seq -> (result, effect sample), the last KEEP
+    sent: dict = field(default_factory=dict)        # gains seq -> (window end sample, kp, ki), the last KEEP
+    open: set = field(default_factory=set)          # gains seqs sent and not yet acknowledged
+    settled: collections.Counter = field(default_factory=collections.Counter)   # fates counted (Host._settle)
     drive_rejected: int = 0
     done: bool = False
 
@@ -143,8 +152,8 @@ class Host:
         res = self.result
         if f.name == "Capture_FD":
             if f.signals["Fd_Part"] == 0 and f.signals["Fd_Ack_Count"]:   # the last gains' acknowledgement
-                res.acks[int(f.signals["Fd_Ack_Seq"])] = (int(f.signals["Fd_Ack_Result"]),
-                                                          int(f.signals["Fd_Effect_Sample"]))
+                self._acked(int(f.signals["Fd_Ack_Seq"]), int(f.signals["Fd_Ack_Result"]),
+                            int(f.signals["Fd_Effect_Sample"]))
             w = self.asm.feed(f)
             if w is not None:
                 self._answer(w)
@@ -152,7 +161,7 @@ class Host:
         elif f.name in ("Bench_Drive", "Exact_Sample"):
             mux = f.signals.get("Drive_Mux")
             if mux == P.MUX_ACK:
-                res.acks[int(f.signals["Ack_Seq"])] = (int(f.signals["Ack_Result"]), int(f.signals["Effect_Sample"]))
+                self._acked(int(f.signals["Ack_Seq"]), int(f.signals["Ack_Result"]), int(f.signals["Effect_Sample"]))
             elif mux == P.MUX_METRICS:
                 res.ise = float(f.signals["ISE"])
                 res.last_sample = _unwrap24(int(f.signals["Metrics_Sample"]), res.last_sample)
@@ -266,11 +275,12 @@ class Host:
             t = w.end_sample * self.dt + np.arange(self.tuner.n_ref) * self.tuner.pred_dt
             ref = self.ref(t)
             c = self.tuner.cycle(w.end_sample, w.states, w.u, ref)
-            res.cycles.append(c)
+            res.cycles += 1
+            res.cycle_us.add(c.total_us)
             seq = self.gains_seq
             self.gains_seq = (self.gains_seq + 1) & 0xFFFF
             self._send_gains(seq, w.seq, c.gains)
-            res.sent[seq] = (w.end_sample, *c.gains)
+            self._sent(seq, w.end_sample, *c.gains)
         self.answered.append(w.seq)
         self._done(w.seq, keep)
         if self.recorder is not None:   # after the answer: the drive simulates on while we write
@@ -297,27 +307,60 @@ class Host:
                                       "Gains_Crc_Mode": 3})
         self.link.send(name, signals)
 
+    def _sent(self, seq: int, end: int, kp: float, ki: float) -> None:
+        """Gains number seq went out for the window ending at sample end."""
+        res = self.result
+        if seq in res.sent:   # its number came round again (16 bits): the old gains' fate first
+            self._forget(seq)
+        res.sent[seq] = (end, kp, ki)
+        res.open.add(seq)
+        while len(res.sent) > KEEP:
+            self._forget(next(iter(res.sent)))
+
+    def _forget(self, seq: int) -> None:
+        res = self.result
+        if seq in res.open:
+            res.open.discard(seq)
+            self._settle(seq)
+        res.sent.pop(seq)
+        res.acks.pop(seq, None)
+
+    def _acked(self, seq: int, result: int, effect: int) -> None:
+        """The drive's acknowledgement of gains seq (result 0: applied at sample effect)."""
+        res = self.result
+        if seq not in res.sent:   # not ours, or long gone
+            return
+        res.acks[seq] = (result, effect)
+        if seq in res.open:
+            res.open.discard(seq)
+            self._settle(seq)
+
+    def _settle(self, seq: int, counts: collections.Counter | None = None) -> None:
+        """Count the fate of gains seq once (into counts, default the result's): unacknowledged,
+        refused (fallback, bounds: no effect, early or late), late, a deadline miss."""
+        c = self.result.settled if counts is None else counts
+        end = self.result.sent[seq][0]
+        ack = self.result.acks.get(seq)
+        if ack is None:
+            c["unacked"] += 1
+            c["misses"] += 1
+            return
+        if ack[0] != P.ACK_APPLIED:
+            c["refused"] += 1
+            return
+        c["late"] += ack[1] - end > self.latency_steps
+        if ack[1] - end > self.period_steps:
+            c["misses"] += 1
+            log.info("deadline miss: gains %d for the window at sample %d took effect at %d", seq, end, ack[1])
+
     def summary(self) -> dict:
         res = self.result
         wall = time.perf_counter() - self.t_start if self.t_start else 0.0
         cpu = time.process_time() - self.cpu_start if self.t_start else 0.0
-        misses = 0
-        unacked = 0
-        late = 0
-        refused = 0
-        for seq, (end, *_g) in res.sent.items():
-            ack = res.acks.get(seq)
-            if ack is None:
-                unacked += 1
-                misses += 1
-                continue
-            if ack[0] != P.ACK_APPLIED:   # refused (fallback, bounds): no effect, early or late
-                refused += 1
-                continue
-            late += ack[1] - end > self.latency_steps
-            if ack[1] - end > self.period_steps:
-                misses += 1
-                log.info("deadline miss: gains %d for the window at sample %d took effect at %d", seq, end, ack[1])
+        counts = collections.Counter(res.settled)
+        for seq in res.open:   # in flight now: unacknowledged so far
+            self._settle(seq, counts)
+        misses, unacked, late, refused = (counts[k] for k in ("misses", "unacked", "late", "refused"))
         sim_s = round(res.last_sample * self.dt, 9)
         lost = self.asm.frames_lost()
         return {
@@ -325,7 +368,7 @@ class Host:
             "ise_wire_f32": res.ise,
             "wall_s": wall,
             "sim_s": sim_s,
-            "cycles": len(res.cycles),
+            "cycles": res.cycles,
             "windows": res.windows,
             "deadline_misses": misses,
             "late_effects": late,     # gains that took effect after their modelled arrival (the lead)
@@ -335,7 +378,7 @@ class Host:
             "frames": {"tx": self.link.counters["tx"], "rx": self.link.counters["rx"],
                        "rejected": self.link.counters["rejected"] + res.drive_rejected, "lost": lost},
             "bus_load_pct": 100.0 * self.link.busy_s / sim_s if sim_s else 0.0,
-            "cycle_us": cycle_stats([c.total_us for c in res.cycles]),
+            "cycle_us": res.cycle_us.stats(),
             "time_mode": self.bench["time_mode"],
             "quantization": self.link_cfg["quantization"],
             "done": res.done,
