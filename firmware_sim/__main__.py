@@ -6,7 +6,8 @@ Emulates every axis of the config (`--nodes` picks some; `--node-id N` is one ax
 id of a single-axis config) in one process on one bus. Waits for the host's start commands
 (Set_Axis_State closed loop), runs the scenarios together, prints the summary as one JSON
 object (one axis: its Drive summary; several: {"axes": [...], "cpu_pct", "realtime", ...}) and
-exits 0; exits 1 when no host starts it, 2 on a bad config.
+exits 0; exits 1 when no host starts it, 2 on a bad config. --record DRIVE.mcap writes the
+drive's own record (firmware_sim.record), for `hil audit HOST.mcap --against DRIVE.mcap`.
 """
 
 from __future__ import annotations
@@ -31,6 +32,11 @@ def main(argv: list[str] | None = None) -> int:
                     help="override a field, e.g. --set link.watchdog_timeout_s=0.2")
     ap.add_argument("--start-timeout", type=float, default=30.0, metavar="S", help="wait this long for the host")
     ap.add_argument("--log", metavar="FILE", help="log file (default: stderr)")
+    ap.add_argument("--record", metavar="DRIVE.mcap",
+                    help="the drive's own record: frames as received and sent, gains decisions, watchdog, truth "
+                         "(for hil audit HOST.mcap --against DRIVE.mcap)")
+    ap.add_argument("--record-every", type=float, default=1e-3, metavar="S",
+                    help="with --record: the truth trace's sample spacing (default 1e-3 s: 1 kHz)")
     args = ap.parse_args(argv)
     logging.basicConfig(filename=args.log, level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     from hil.config import ConfigError, load_bench, parse_nodes
@@ -42,18 +48,22 @@ def main(argv: list[str] | None = None) -> int:
         print(f"firmware-sim: config error: {e}", file=sys.stderr)
         return 2
     from firmware_sim.axes import run_axes
+    from firmware_sim.record import finish_record, record_drives
     from firmware_sim.start import build_drives
     from hil.host import rtsched
 
-    rtsched.apply(bench.get("realtime", {}).get("drive"), "drive", "firmware-sim")   # affinity, SCHED_FIFO, mlockall
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     try:
         bus = can.Bus(**bench["bus"])
     except Exception as e:
         print(f"firmware-sim: cannot open bus {bench['bus']}: {e}", file=sys.stderr)
         return 2
+    drives = build_drives(bench, bus)
+    rec = record_drives(args.record, bench, drives, args.record_every)   # (its writer starts before SCHED_FIFO)
+    rtsched.apply(bench.get("realtime", {}).get("drive"), "drive", "firmware-sim")   # affinity, SCHED_FIFO, mlockall
     try:
-        out = run_axes(build_drives(bench, bus), args.start_timeout)
+        out = run_axes(drives, args.start_timeout)
+        finish_record(rec, drives, out)
     finally:
         bus.shutdown()
     print(json.dumps(out["axes"][0] if len(out["axes"]) == 1 else out))

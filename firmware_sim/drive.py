@@ -104,6 +104,7 @@ class Drive:
         self.counters = {"rx": 0, "tx": 0, "rejected": 0, "unknown": 0, "ignored": 0, "acks": 0,
                          "deadline_misses": 0, "windows": 0, "unpaired_gains": 0, "stale_gains": 0,
                          "repeated_answers": 0, "lockstep_syncs": 0, "tx_errors": 0}
+        self.recorder = None   # firmware_sim.record.DriveRecord (firmware-sim --record)
         self.lag_s = 0.0     # real time: how far simulated time has fallen behind the wall clock (s)
         self.realtime: dict | None = None   # real time: lag_ms {p50, p99, max}, overruns, behind_ms
         self.cpu_s = 0.0                     # CPU time of the drive's thread over the scenario (s)
@@ -145,6 +146,8 @@ class Drive:
         datagram) is lost and counted, as on a real controller: the firmware loop goes on."""
         try:
             self.bus.send(m)
+            if self.recorder is not None:
+                self.recorder.frame("tx", m)
         except can.CanError as e:
             self.counters["tx_errors"] += 1
             if self.counters["tx_errors"] <= 10 or self.counters["tx_errors"] % 1000 == 0:

@@ -33,6 +33,10 @@ class FrameHandler:
             self.handle(frame)
             frame = bus.recv(0.0)
 
+    def _record(self, frame: can.Message) -> None:
+        if self.drive.recorder is not None:
+            self.drive.recorder.frame("rx", frame)
+
     def handle(self, frame: can.Message) -> None:
         """Validate and act on one received frame. Never raises."""
         d = self.drive
@@ -40,14 +44,17 @@ class FrameHandler:
             # a remote request names a drive-sent message (Get_Iq, Get_Encoder_Estimates)
             f = d.codec.decode(frame, sender=None if frame.is_remote_frame else "Host")
         except P.ProtocolError as e:
+            self._record(frame)
             self.reject(e.code, frame, str(e))
             return
         except Exception as e:  # a drive must survive anything on the wire
+            self._record(frame)
             self.reject(P.BAD_VALUE, frame, f"undecodable: {e}")
             return
         if f is None or (frame.is_remote_frame and f.sender != "Host" and f.name not in self.REQUESTS):
             d.counters["ignored"] += 1      # another node's, or our own echo (udp_multicast)
             return
+        self._record(frame)
         d.counters["rx"] += 1
         d.watchdog.heard(f)
         d.gate.heard(f)

@@ -116,7 +116,7 @@ class GainsGate:
 
     def refuse(self, f: P.Frame, seq: int, kp: float, ki: float, result: int) -> None:
         self.drive.reject(result, f.raw, f"gains kp={kp!r} ki={ki!r} not finite or outside {self.drive.limits}")
-        self.ack(seq, P.ACK_NOT_FINITE if result == P.NOT_FINITE else P.ACK_OUT_OF_BOUNDS)
+        self.ack(seq, P.ACK_NOT_FINITE if result == P.NOT_FINITE else P.ACK_OUT_OF_BOUNDS, kp, ki)
 
     def stale(self, seq: int) -> bool:
         """Whether gains number seq is not newer than the last applied (counted, dropped)."""
@@ -132,7 +132,7 @@ class GainsGate:
         in real time held for it, or applied on arrival."""
         d = self.drive
         if d.fallback:
-            self.ack(seq, P.ACK_NOT_RUNNING)   # held gains until Clear_Errors
+            self.ack(seq, P.ACK_NOT_RUNNING, kp, ki)   # held gains until Clear_Errors
             return
         if d.lockstep:
             self.pending = (seq, float(kp), float(ki))
@@ -152,14 +152,16 @@ class GainsGate:
         self.pending = None
         runner.gains = np.array([kp, ki])
         self.applied.append((seq, runner.k, kp, ki))
-        self.ack(seq, 0)
+        self.ack(seq, 0, kp, ki)
 
     # ------------------------------------------------------------------ acknowledging
-    def ack(self, seq: int, result: int) -> None:
+    def ack(self, seq: int, result: int, kp: float | None = None, ki: float | None = None) -> None:
         """Gains_Ack for gains seq (result 0: applied at this sample); on a CAN FD link it rides in
-        the next window's first frame."""
+        the next window's first frame. The drive's record notes the decision."""
         d = self.drive
         d.counters["acks"] += 1
+        if d.recorder is not None:
+            d.recorder.gains(d, seq, result, kp, ki)
         if d.fd_window:
             self.ack_outbox.append((seq, result, d.runner.k))
         else:

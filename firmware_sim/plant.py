@@ -29,12 +29,16 @@ _LOAD_TQ, _LOAD_ON, _LOAD_OFF, _NOISE0 = 0, 1, 2, 3
 
 @nb.njit(cache=True, inline="always")
 def reference_at(t, ref_t, ref_v):
-    """Piecewise-constant reference (rad/s): ref_v[i] from ref_t[i] on."""
-    r = ref_v[0]
-    for i in range(ref_t.shape[0]):
-        if t >= ref_t[i]:
-            r = ref_v[i]
-    return r
+    """Piecewise-constant reference (rad/s): ref_v[i] from ref_t[i] on (ref_t strictly
+    increasing; before ref_t[0]: ref_v[0]). A binary search: a day-long profile costs no more."""
+    lo, hi = 0, ref_t.shape[0]   # the last i with ref_t[i] <= t is in [lo - 1, hi)
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if t >= ref_t[mid]:
+            lo = mid + 1
+        else:
+            hi = mid
+    return ref_v[max(lo - 1, 0)]
 
 
 @nb.njit(cache=True, inline="always")

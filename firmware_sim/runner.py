@@ -49,6 +49,7 @@ class PlantRunner:
         self._next_keep = 0   # rows of _kept filled so far
         self._trace = np.empty((max_chunk, N_TRACE))
         self._meas = np.empty(5)
+        self.tap = None   # optional callable(k0, trace rows from sample k0): the drive's record
         self._advance(0)  # load the kernel now, not inside a timed run
 
     def _advance(self, n: int) -> float:
@@ -75,6 +76,8 @@ class PlantRunner:
             if self.k + n == self.n_startup:
                 self.ise_startup = self.ise
             tr = self._trace[:n]
+            if self.tap is not None:
+                self.tap(self.k, tr)
             if self._next_keep < self._keep.size:
                 i0 = self._next_keep
                 i1 = int(np.searchsorted(self._keep, self.k + n))

@@ -9,6 +9,7 @@ import can
 
 from firmware_sim.axes import SharedBus, run_axes
 from firmware_sim.drive import Drive
+from firmware_sim.record import finish_record, record_drives
 from hil.config import axis_view
 
 
@@ -21,15 +22,18 @@ def build_drives(bench: dict, bus: can.BusABC) -> list[Drive]:
     return [Drive(axis_view(bench, n), shared.port(n)) for n in nodes]
 
 
-def start_drive_thread(bench: dict, bus: can.BusABC) -> tuple[threading.Thread, dict]:
-    """Run every axis of `bench` on `bus` (which the thread shuts down when its scenario ends).
-    Returns (thread, {"drives": {node: Drive}, "summary": run_axes's, once it ends})."""
+def start_drive_thread(bench: dict, bus: can.BusABC, record: str | None = None) -> tuple[threading.Thread, dict]:
+    """Run every axis of `bench` on `bus` (which the thread shuts down when its scenario ends);
+    record: the drive's own record (firmware_sim.record). Returns (thread, {"drives": {node:
+    Drive}, "summary": run_axes's, once it ends})."""
     drives = build_drives(bench, bus)
+    rec = record_drives(record, bench, drives)
     out: dict = {"drives": {d.codec.node: d for d in drives}}
 
     def target():
         try:
             out["summary"] = run_axes(drives)
+            finish_record(rec, drives, out["summary"])
         finally:
             bus.shutdown()
 

@@ -60,6 +60,8 @@ class Watchdog:
             d.pending = None
             log.warning("watchdog: %s; holding kp=%.4g ki=%.4g from sample %d", why, *d.runner.gains,
                         d.runner.k)
+            if d.recorder is not None:
+                d.recorder.event(d, "fallback", why=why, kp=float(d.runner.gains[0]), ki=float(d.runner.gains[1]))
             d.send_heartbeat()
 
     def clear_errors(self) -> None:
@@ -68,4 +70,6 @@ class Watchdog:
         d.axis_error = 0
         if self.fallback:
             log.info("fallback cleared at sample %d", d.runner.k)
+            if d.recorder is not None:
+                d.recorder.event(d, "cleared")
         self.fallback = False

@@ -14,6 +14,11 @@ A record cut by a crash (no footer, or no /summary: the run's process died) is a
 cut: the output names the cut (`cut`: why, the last frame's time, the last complete cycle) and
 lists the gains in flight at it (`cut_off`), which are not problems. `hil recover` makes a whole
 file of one without footer.
+
+--against DRIVE.mcap checks the record against the drive's own (firmware-sim --record, hil bench
+--drive-record; hil/record/against.py): every gains the host sent received and applied once, at
+the sample the host's record says, with its values, or named with its reason (lost to an injected
+fault, lost on the bus, refused, late). Its findings go under `against` in the JSON.
 Exit 0 when ok (a cut record too, when consistent up to the cut; --strict: 1 for a cut record),
 1 when a check failed, 2 for a node the record has not (one line naming it).
 """
@@ -31,6 +36,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("log", metavar="LOG.mcap")
     p.add_argument("--node", type=int, metavar="N", help="audit one axis (node id) of a record of several")
     p.add_argument("--strict", action="store_true", help="exit 1 for a record cut by a crash, however consistent")
+    p.add_argument("--against", metavar="DRIVE.mcap",
+                   help="check the record against the drive's own record (firmware-sim --record)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
 
 
@@ -88,5 +95,25 @@ def run(args: argparse.Namespace) -> int:
     else:   # one axis: as before there were several
         lines = [f"{args.log}: {_status(out, truncated)}: {total}",
                  *(f"  - {p}" for p in out["problems"])]   # (a finding repeated: once, with its count)
-    emit(out, args.json, lines + _cut_lines(out) + _cut_off_lines(out))
-    return 0 if out["ok"] and not (args.strict and truncated) else 1
+    extra: list[str] = []
+    if args.against:
+        from hil.record.against import against
+
+        out["against"] = vs = against(read_log(args.log), read_log(args.against))
+        extra = _against_lines(args.against, vs)
+    emit(out, args.json, lines + _cut_lines(out) + _cut_off_lines(out) + extra)
+    return 0 if out["ok"] and (not args.against or out["against"]["ok"]) and not (args.strict and truncated) else 1
+
+
+def _against_lines(path: str, vs: dict) -> list[str]:
+    """The check against the drive's record: its counts, each gains named with its reason, its problems."""
+    lines = [f"against {path}: {'ok' if vs['ok'] else 'FAILED'}: {vs['gains_sent']} gains sent, "
+             f"{vs['applied_once']} applied once ({vs['on_time']} on time, {len(vs['late'])} late, "
+             f"{vs['late_effects']} late effects), {len(vs['refused'])} refused, {len(vs['lost'])} lost "
+             f"({vs['lost_injected']} to injected faults)"]
+    for kind in ("lost", "refused", "late"):
+        for g in vs[kind][:20]:
+            lines.append(f"  {kind}: gains seq {g['seq']} of node {g['node']}: {g['reason']}")
+        if len(vs[kind]) > 20:
+            lines.append(f"  {kind}: ... and {len(vs[kind]) - 20} more")
+    return lines + [f"  - {p}" for p in vs["problems"]]

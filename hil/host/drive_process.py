@@ -31,14 +31,16 @@ def open_bus(bench: dict, host: bool = False) -> can.BusABC:
 
 
 def spawn_drive_process(bench: dict, config_path: str, sets: list[str], log_path: Path | None,
-                        seed: int | None = None) -> subprocess.Popen:
+                        seed: int | None = None, record: str | None = None) -> subprocess.Popen:
     """Start `firmware-sim` as its own process with every axis of `bench` (its summary is the last
-    line it prints: `reap`). A drive on python-can's in-process virtual bus is a thread instead:
-    hil.runs.bench.spawn_drive."""
+    line it prints: `reap`); record: its own record (firmware-sim --record). A drive on
+    python-can's in-process virtual bus is a thread instead: hil.runs.bench.spawn_drive."""
     nodes = [a["node_id"] for a in bench["axes"]]
     cmd = [sys.executable, "-m", "firmware_sim", "--config", config_path, "--nodes", ",".join(map(str, nodes))]
     if seed is not None:
         cmd += ["--seed", str(seed)]
+    if record:
+        cmd += ["--record", str(record)]
     for s in sets:
         cmd += ["--set", s]
     stderr = open(log_path, "w") if log_path else subprocess.DEVNULL  # noqa: SIM115 - owned by the process

@@ -100,7 +100,8 @@ SUMMARY = {"title": "hil.Summary", "type": "object", "description": "the run's s
 PLANT_TRACE = {
     "title": "hil.PlantTrace",
     "type": "object",
-    "description": "in-process runs only: the emulator's truth at full rate over short windows",
+    "description": "the emulator's truth: in-process runs at full rate over short windows; the drive's "
+                   "record (firmware-sim --record) decimated, with node and t (s) as its first columns",
     "properties": {"t": {"type": "number", "description": "start of the span (s); -1 for the overview"},
                    "columns": {"type": "array", "items": {"type": "string"}},
                    "rows": {**ARRAY, "description": "rows x columns, float64"}},
@@ -118,6 +119,26 @@ FAULT = {
                    "data": {"type": "string", "description": "its data bytes (hex), as sent"}},
 }
 
+DRIVE_GAINS = {
+    "title": "hil.DriveGains",
+    "type": "object",
+    "description": "the drive's record: a gains decision (firmware_sim.gains), at the drive's sample",
+    "properties": {"node": {"type": "integer"}, "seq": {"type": "integer", "description": "the gains' number"},
+                   "result": {"type": "integer", "description": "the Gains_Ack code: 0 applied"},
+                   "outcome": {"type": "string"}, "sample": {"type": "integer"},
+                   "t": {"type": "number", "description": "simulated time (s)"},
+                   "kp": {"type": "number"}, "ki": {"type": "number"}},
+}
+
+DRIVE_EVENT = {
+    "title": "hil.DriveEvent",
+    "type": "object",
+    "description": "the drive's record: a watchdog fallback or its clearing, at the drive's sample",
+    "properties": {"node": {"type": "integer"}, "kind": {"type": "string", "enum": ["fallback", "cleared"]},
+                   "sample": {"type": "integer"}, "t": {"type": "number", "description": "simulated time (s)"},
+                   "why": {"type": "string"}, "kp": {"type": "number"}, "ki": {"type": "number"}},
+}
+
 CHANNELS = {
     "/can/frames": CAN_FRAME,
     "/faults": FAULT,
@@ -126,4 +147,6 @@ CHANNELS = {
     "/config": CONFIG,
     "/summary": SUMMARY,
     "/plant/trace": PLANT_TRACE,
+    "/drive/gains": DRIVE_GAINS,
+    "/drive/events": DRIVE_EVENT,
 }

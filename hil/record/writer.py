@@ -129,6 +129,10 @@ class Recorder:
     def _json(self, topic: str, obj: dict) -> None:
         self._queue(("json", topic, obj, time.time_ns()))
 
+    def message(self, topic: str, obj: dict) -> None:
+        """A JSON message on one of hil.record.schemas.CHANNELS (the drive's /drive/gains, ...)."""
+        self._json(topic, obj)
+
     def metadata(self, name: str, data: dict[str, str]) -> None:
         """An MCAP Metadata record (name and a string map), such as the link to a split's previous file."""
         self._queue(("metadata", name, dict(data)))

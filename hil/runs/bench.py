@@ -15,21 +15,24 @@ from hil.host.drive_process import axis_drive_figures, drive_figures, open_bus, 
 from hil.host.link import DriveLost
 
 
-def spawn_drive(bench: dict, config_path: str, sets: list[str], log_path: Path | None, seed: int | None = None):
+def spawn_drive(bench: dict, config_path: str, sets: list[str], log_path: Path | None, seed: int | None = None,
+                record: str | None = None):
     """Start the drive emulator with every axis of `bench`: a thread for the in-process virtual
-    bus, else a `firmware-sim` process. Returns (thread or process, {"drives": {node: Drive},
-    "summary": firmware_sim.axes.run_axes's, once it ends} for a thread, else None)."""
+    bus, else a `firmware-sim` process; record: the drive's own record. Returns (thread or
+    process, {"drives": {node: Drive}, "summary": firmware_sim.axes.run_axes's, once it ends}
+    for a thread, else None)."""
     if bench["bus"]["interface"] == "virtual":
         from firmware_sim.start import start_drive_thread
 
-        return start_drive_thread(bench, open_bus(bench))
-    return spawn_drive_process(bench, config_path, sets, log_path, seed=seed), None
+        return start_drive_thread(bench, open_bus(bench), record=record)
+    return spawn_drive_process(bench, config_path, sets, log_path, seed=seed, record=record), None
 
 
 def run_bench(bench: dict, config_path: str, sets: list[str], *, spawn: bool = False, drive_log: str | None = None,
-              record: str | None = None, seed: int | None = None) -> dict:
+              record: str | None = None, seed: int | None = None, drive_record: str | None = None) -> dict:
     """Run the scenario of `bench` against its drive(s): Hosts' summary, with the spawned drive's
-    figures (`drive`, and `ise_after_startup`), `config`, `log` when recording, `drive_log`.
+    figures (`drive`, and `ise_after_startup`), `config`, `log` when recording, `drive_log`;
+    drive_record: the spawned drive's own record (firmware_sim.record).
     Raises DriveLost (its message names the drive's log)."""
     drive = drive_out = None
     drive_process = spawn and bench["bus"]["interface"] != "virtual"   # else a thread logging here
@@ -57,7 +60,7 @@ def run_bench(bench: dict, config_path: str, sets: list[str], *, spawn: bool = F
     try:
         host = Hosts(bench, bus, recorder=recorder)
         if spawn:
-            drive, drive_out = spawn_drive(bench, config_path, sets, log_path, seed=seed)
+            drive, drive_out = spawn_drive(bench, config_path, sets, log_path, seed=seed, record=drive_record)
         # the host's affinity, SCHED_FIFO, memory lock (realtime.host), after the spawn: a child
         # process would inherit them (the drive's own are realtime.drive, applied by firmware-sim)
         rtsched.apply(bench.get("realtime", {}).get("host"), "host", "hil bench")

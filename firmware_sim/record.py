@@ -1,0 +1,116 @@
+"""The drive's own record (`firmware-sim --record DRIVE.mcap`): what the drive saw and did.
+
+Frames as the drive received and sent them (/can/frames, the drive's directions: rx is the
+host's), every gains decision with its sample (/drive/gains: applied, or refused and why), the
+watchdog (/drive/events: fallback, cleared), a decimated truth trace (/plant/trace: speed,
+reference, currents, voltage every `every_s`), the config and the drives' summary. Written by
+hil.record's writer process, off the drive's loop. `hil audit HOST.mcap --against DRIVE.mcap`
+checks the host's record against it.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from firmware_sim.plant import TRACE_COLUMNS
+from hil.protocol import codec as P
+from hil.record.writer import Recorder
+
+TRUTH_EVERY_S = 1e-3      # the truth trace's default sample spacing (s): 1 kHz
+TRUTH_ROWS = 100          # rows per /plant/trace message (0.1 s at 1 kHz)
+ACK_NAMES = {0: "applied", P.ACK_NOT_RUNNING: "refused: not running (watchdog fallback)",
+             P.ACK_OUT_OF_BOUNDS: "refused: out of bounds", P.ACK_NOT_FINITE: "refused: not finite"}
+
+
+class DriveRecord:
+    """One record for every axis of a drive process (or of the in-thread drive)."""
+
+    def __init__(self, path: str | Path, bench: dict, every_s: float = TRUTH_EVERY_S, background: bool = True):
+        one = len(bench["axes"]) == 1
+        self.rec = Recorder(path, node_id=bench["node_id"] if one else None,
+                            bus_channel=str(bench["bus"].get("channel", "")), background=background)
+        self.rec.config(bench)
+        self.every_s = every_s
+        self.path = Path(path)
+
+    def attach(self, drive) -> None:
+        """Record this drive: its frames, gains, watchdog and truth."""
+        drive.recorder = self
+        drive.runner.tap = TruthTap(self, drive.codec.node, drive.dt, max(1, round(self.every_s / drive.dt)))
+
+    def frame(self, direction: str, m) -> None:
+        self.rec.frame(direction, m)
+
+    def gains(self, drive, seq: int, result: int, kp: float | None, ki: float | None) -> None:
+        """A gains decision of the drive at its current sample (result: the Gains_Ack code)."""
+        k = drive.runner.k
+        self.rec.message("/drive/gains", {"node": drive.codec.node, "seq": seq, "result": result,
+                                        "outcome": ACK_NAMES.get(result, f"refused: code {result}"),
+                                        "sample": k, "t": k * drive.dt,
+                                        **({"kp": kp, "ki": ki} if kp is not None else {})})
+        self.rec.flush()
+
+    def event(self, drive, kind: str, **detail) -> None:
+        """A watchdog event (fallback, cleared) at the drive's current sample."""
+        k = drive.runner.k
+        self.rec.message("/drive/events", {"node": drive.codec.node, "kind": kind, "sample": k, "t": k * drive.dt,
+                                         **detail})
+        self.rec.flush(force=True)
+
+    def truth(self, node: int, t0: float, rows: np.ndarray) -> None:
+        self.rec.trace(t0, ["node", "t", *TRACE_COLUMNS],
+                       np.column_stack([np.full(len(rows), node), rows]))
+        self.rec.flush()
+
+    def finish(self, summary: dict) -> None:
+        """The summary, then the file closed whole."""
+        self.rec.summary(summary)
+        self.rec.finish()
+
+
+def record_drives(path: str | Path | None, bench: dict, drives: list, every_s: float = TRUTH_EVERY_S):
+    """The record of these drives (None without a path)."""
+    if path is None:
+        return None
+    rec = DriveRecord(path, bench, every_s)
+    for d in drives:
+        rec.attach(d)
+    return rec
+
+
+def finish_record(rec: DriveRecord | None, drives: list, summary: dict) -> None:
+    """The truth still waiting, the summary, the file closed whole."""
+    if rec is None:
+        return
+    for d in drives:
+        if d.runner.tap is not None:
+            d.runner.tap.flush()
+    rec.finish(summary)
+
+
+class TruthTap:
+    """Takes every `every`-th sample of the plant's trace as the runner advances (PlantRunner.tap)
+    and hands them to the record TRUTH_ROWS at a time, with their times (s)."""
+
+    def __init__(self, record: DriveRecord, node: int, dt: float, every: int):
+        self.record, self.node, self.dt, self.every = record, node, dt, every
+        self.rows: list[np.ndarray] = []
+        self.n = 0
+
+    def __call__(self, k0: int, trace: np.ndarray) -> None:
+        first = (-k0) % self.every
+        if first >= len(trace):
+            return
+        ks = np.arange(k0 + first, k0 + len(trace), self.every)
+        self.rows.append(np.column_stack([ks * self.dt, trace[first::self.every]]))
+        self.n += len(ks)
+        if self.n >= TRUTH_ROWS:
+            self.flush()
+
+    def flush(self) -> None:
+        if self.rows:
+            rows = np.vstack(self.rows)
+            self.rows, self.n = [], 0
+            self.record.truth(self.node, float(rows[0, 0]), rows)
