@@ -9,6 +9,7 @@ too, and the size of the record so far.
 
   python benchmarks/bench_soak.py --minutes 30            # the figure in docs/reliability.md
   python benchmarks/bench_soak.py --minutes 2 --every 5 --out out/soak-short
+  python benchmarks/bench_soak.py --minutes 3 --passive     # the split files against `hil record` beside them
 
 At the end each record file is read whole by python's mcap (summary and every message) and
 audited (`hil audit --json`). Prints ONE JSON object: the machine, the settings, the samples,
@@ -16,7 +17,11 @@ each process's RSS after the first minute and its peak (and the ratio), the host
 figures (cycles, misses, late effects, frames lost, cycle us), the drive's (lag, overruns), the
 record's files (size, messages, audit) and `targets` (issue 22: RSS at most 5 % above its value
 after the first minute, 0 frames lost, the record rotated and every file whole). Writes
-OUT/soak.png: RSS, CPU and record size against time. Progress on stderr. Exit 0 when the run
+OUT/soak.png: RSS, CPU and record size against time. --passive runs a passive `hil record`
+beside the tune and compares (`passive`): the frames of the split files together against the
+passive record's over the same span, by id and data, less EDGE_S at each end; what differs is
+counted by message (the host's own heartbeats are expected: python-can's periodic task sends
+them outside the host's loop, so the host's record has none). Progress on stderr. Exit 0 when the run
 completed (whatever its figures), 1 when a process failed, 2 without root or `ip netns`.
 """
 
@@ -39,6 +44,7 @@ NETNS = ROOT / "scripts" / "netns-bus.sh"
 DEFAULT_CONFIG = "configs/bench/realtime-netns.yaml"
 DOC_STEPS = (150.0, 100.0, 125.0)     # rad/s, one a second (configs/scenarios/doc.yaml)
 RSS_GROWTH_MAX = 1.05                 # issue 22: peak RSS / RSS after the first minute
+EDGE_S = 0.05                         # --passive: frames this close to either end are not compared (s)
 TICKS = os.sysconf("SC_CLK_TCK")
 
 
@@ -104,6 +110,43 @@ def check_file(path: Path) -> dict:
     return row
 
 
+def compare_passive(files: list[Path], passive: Path) -> dict:
+    """The split files' frames together against the passive record's, over the same span."""
+    from collections import Counter
+
+    import can
+
+    from hil.protocol import codec as P
+    from hil.record.reader import read_log
+
+    def frames(path: Path):
+        return [(f["timestamp"], f["id"], tuple(f["data"])) for f in read_log(path).topic("/can/frames")]
+
+    split = [fr for f in files for fr in frames(f)]
+    if not split:
+        return {"error": "the tune recorded no frame"}
+    t0, t1 = min(t for t, *_ in split) + EDGE_S, max(t for t, *_ in split) - EDGE_S
+    held = Counter((i, d) for t, i, d in split if t0 <= t <= t1)
+    seen = Counter((i, d) for t, i, d in frames(passive) if t0 <= t <= t1)
+    codec = P.Codec(0)
+
+    def named(c: Counter) -> dict:
+        out: Counter = Counter()
+        for (i, d), n in c.items():
+            try:
+                f = codec.decode(can.Message(arbitration_id=i, data=bytes(d), is_extended_id=False))
+                name = f"0x{i:X}" if f is None else f.name + (
+                    f"/mux {f.signals.get('Host_Mux')}" if f.name == "Bench_Host" else "")
+            except Exception:  # noqa: BLE001 - named as undecodable, still counted
+                name = f"0x{i:X}"
+            out[name] += n
+        return dict(out)
+
+    return {"span_s": round(t1 - t0, 3), "frames_in_both": sum((held & seen).values()),
+            "only_passive": named(seen - held), "only_split_files": named(held - seen),
+            "host_heartbeat_mux": P.HOST_HEARTBEAT}
+
+
 def plot(samples: list[dict], path: Path) -> None:
     import matplotlib
 
@@ -150,6 +193,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="hil tune --record-split-s (default 60)")
     ap.add_argument("--config", default=DEFAULT_CONFIG, metavar="FILE", help=f"bench config (default {DEFAULT_CONFIG})")
     ap.add_argument("--out", default="out/soak", metavar="DIR", help="records, logs and soak.png (default out/soak)")
+    ap.add_argument("--passive", action="store_true", help="a passive hil record beside the tune, compared at the end")
     args = ap.parse_args(argv)
     if args.minutes <= 0 or args.every <= 0 or args.split_s <= 0:
         ap.error("--minutes, --every and --split-s must be > 0")
@@ -171,6 +215,12 @@ def main(argv: list[str] | None = None) -> int:
     sets = [a for s in scenario_sets(args.minutes) for a in ("--set", s)]
     run = [str(NETNS), "exec", ns]
     drive_out, host_out = (out / "drive.json").open("w"), (out / "host.json").open("w")
+    passive = None
+    if args.passive:
+        (out / "passive.mcap").unlink(missing_ok=True)
+        passive = subprocess.Popen(run + [str(BIN / "hil"), "record", "--bus", "configs/bus/netns-udp.yaml", "--out",
+                                          str(out / "passive.mcap")], stdout=subprocess.DEVNULL,
+                                   stderr=(out / "passive.log").open("w"), cwd=ROOT)
     drive = subprocess.Popen(run + [str(BIN / "firmware-sim"), "--config", args.config, "--log", str(out / "drive.log"),
                                     "--start-timeout", "60", *sets],
                              stdout=drive_out, stderr=subprocess.STDOUT, cwd=ROOT)
@@ -220,12 +270,21 @@ def main(argv: list[str] | None = None) -> int:
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.wait()
+        if passive is not None:
+            time.sleep(0.3)
+            passive.send_signal(signal.SIGINT)
+            try:
+                passive.wait(timeout=120)
+            except subprocess.TimeoutExpired:
+                passive.kill()
+                passive.wait()
         drive_out.close()
         host_out.close()
         subprocess.run([str(NETNS), "down", ns], capture_output=True)
     host_json = _last_json(out / "host.json")
     drive_json = _last_json(out / "drive.json")
-    files = [check_file(p) for p in record_files(base)]
+    paths = record_files(base)
+    files = [check_file(p) for p in paths]
     plot(samples, out / "soak.png")
     h = host_json or {}
     figs = {
@@ -247,6 +306,7 @@ def main(argv: list[str] | None = None) -> int:
             "frames_lost_0": ((h.get("frames") or {}).get("lost") == 0),
             "rotated": len(files) > 1, "every_file_whole_and_audited": bool(files) and whole,
         },
+        **({"passive": compare_passive(paths, out / "passive.mcap")} if passive is not None else {}),
         "plot": str((out / "soak.png").relative_to(ROOT)) if out.is_relative_to(ROOT) else str(out / "soak.png"),
         "samples": samples,
     }

@@ -131,7 +131,7 @@ def run_lockstep(drives: list) -> None:
         if kind == 0:
             d.poll(0.0)
             d.check_watchdog()
-            if d.state == P.CLOSED_LOOP:
+            if d.state == P.CLOSED_LOOP and d.extensions:
                 d._metrics_due()
                 seq = d.send_window()
                 d.awaited = seq   # its answer may come while the clock runs on to the modelled arrival
@@ -180,7 +180,7 @@ def run_realtime(drives: list) -> dict:
             d.poll(0.0)
             d.check_watchdog()
             r = d.runner
-            k_next = plans[d.codec.node][1]
+            k_next = plans[d.codec.node][1] if d.extensions else -1   # (no windows: no capture events)
             target = min(target, k_next if k_next >= 0 else r.n_steps, r.n_steps)
             if d.pending is not None and d.hold_until is not None:
                 target = min(target, max(d.hold_until, r.k))
@@ -207,8 +207,8 @@ def run_realtime(drives: list) -> dict:
             if d.pending is not None and d.hold_until is not None and r.k >= d.hold_until:
                 d._apply_pending()      # held for its effect sample
             plan = plans[d.codec.node]
-            if r.k == plan[1]:
-                if d.state == P.CLOSED_LOOP:
+            while 0 <= plan[1] <= r.k:   # (instants passed without windows, before a host spoke the extensions)
+                if r.k == plan[1] and d.state == P.CLOSED_LOOP and d.extensions:
                     d._metrics_due()
                     seq = d.send_window()
                     d.unanswered.append((seq, plan[2] if at_instant else r.k))

@@ -16,6 +16,11 @@ out-of-bounds gains are rejected with an Error_Report and never applied. When th
 silent for longer than the watchdog timeout, the drive holds its last good gains, flags the
 fault (Axis_Error 0x800, Controller_Error_Flag) and keeps regulating until Clear_Errors.
 
+The bench's extensions (capture windows, metrics, acknowledgements, error reports: Bench_Drive
+and every 29-bit message) go out only once a host has spoken them (any Bench_Host, Exact_Gains,
+Lockstep_Sync or Answer_FD frame; a tuning host sends its heartbeat before its start): a stock
+CAN Simple client sees an ODrive's own traffic, the heartbeat and encoder estimates at their rates.
+
 The drive owns its parts: the receive side (firmware_sim.frames.FrameHandler), the gains gate
 (firmware_sim.gains.GainsGate) and the watchdog (firmware_sim.watchdog.Watchdog); its summary is
 firmware_sim.summary's.
@@ -103,7 +108,8 @@ class Drive:
         self.window_seq = 0
         self.counters = {"rx": 0, "tx": 0, "rejected": 0, "unknown": 0, "ignored": 0, "acks": 0,
                          "deadline_misses": 0, "windows": 0, "unpaired_gains": 0, "stale_gains": 0,
-                         "repeated_answers": 0, "lockstep_syncs": 0, "tx_errors": 0}
+                         "repeated_answers": 0, "lockstep_syncs": 0, "tx_errors": 0, "withheld": 0}
+        self.extensions = False   # a host has spoken the bench's extensions: windows, acks, metrics go out
         self.recorder = None   # firmware_sim.record.DriveRecord (firmware-sim --record)
         self.lag_s = 0.0     # real time: how far simulated time has fallen behind the wall clock (s)
         self.realtime: dict | None = None   # real time: lag_ms {p50, p99, max}, overruns, behind_ms
@@ -143,7 +149,11 @@ class Drive:
 
     def transmit(self, m: can.Message) -> None:
         """Put a frame on the bus. A frame the bus refuses (a full transmit queue, a dropped
-        datagram) is lost and counted, as on a real controller: the firmware loop goes on."""
+        datagram) is lost and counted, as on a real controller: the firmware loop goes on. An
+        extension frame before any host has spoken the extensions is withheld (counted)."""
+        if not self.extensions and (m.is_extended_id or P.split_id(m.arbitration_id)[1] == P.BENCH_DRIVE_CMD):
+            self.counters["withheld"] += 1
+            return
         try:
             self.bus.send(m)
             if self.recorder is not None:

@@ -17,6 +17,9 @@ log = logging.getLogger("firmware_sim")
 TWO_PI = 2.0 * math.pi
 
 
+HOST_EXTENSIONS = ("Bench_Host", "Exact_Gains", "Lockstep_Sync", "Answer_FD")   # a host that speaks them
+
+
 class FrameHandler:
     """What one drive does with the frames it receives (counters: rx, rejected, unknown, ignored)."""
 
@@ -56,6 +59,8 @@ class FrameHandler:
             return
         self._record(frame)
         d.counters["rx"] += 1
+        if f.name in HOST_EXTENSIONS:
+            d.extensions = True
         d.watchdog.heard(f)
         d.gate.heard(f)
         if frame.is_remote_frame and f.name not in self.REQUESTS:

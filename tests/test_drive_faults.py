@@ -170,6 +170,10 @@ class Rig:
         self.obs_bus = can.Bus(**self.bench["bus"])
         self.drive = Drive(self.bench, self.drive_bus)
         self.codec = P.Codec(NODE)
+        # a host speaks the bench's extensions first (its heartbeat): else the drive sends none of them
+        self.drive.handle(self.codec.encode("Bench_Host", {"Host_Mux": P.HOST_HEARTBEAT, "Host_Counter": 0,
+                                                           "Host_State": 1}))
+        assert self.drive.extensions
 
     def fire(self, frames, via_bus: bool) -> None:
         for m in frames:

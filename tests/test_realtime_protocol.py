@@ -36,6 +36,9 @@ WATCHDOG_S = 600.0    # never reached by a 0.3 s run: the wall clock cannot trip
 N_STEPS = 60_000      # 0.3 s of 5 us samples: 60 tuning instants
 
 
+HOST_HEARTBEAT = {"Host_Mux": P.HOST_HEARTBEAT, "Host_Counter": 0, "Host_State": 1}
+
+
 def _bench(time_mode: str, *sets: str) -> dict:
     return load_bench(CONFIG, [f"bus.channel=rtp-{uuid.uuid4().hex[:8]}", f"time_mode={time_mode}",
                                "scenario.duration_s=0.3", f"link.watchdog_timeout_s={WATCHDOG_S}", *sets])
@@ -134,6 +137,7 @@ class Rig:
 
     def run(self) -> dict:
         try:
+            self.host.link.send("Bench_Host", HOST_HEARTBEAT)   # a host speaks the extensions before its start
             self.host.link.send("Set_Axis_State", {"Axis_Requested_State": P.CLOSED_LOOP})
             s = self.drive.run(start_timeout_s=60.0)
             self.line.tick()   # the host reads the drive's last frames
@@ -313,6 +317,7 @@ class Bare:
         self.host_bus = can.Bus(**self.bench["bus"])
         self.drive = Drive(self.bench, self.drive_bus)
         self.codec = P.Codec(self.bench["node_id"])
+        self.send("Bench_Host", HOST_HEARTBEAT)   # a host: the drive answers with the extensions
 
     def send(self, name: str, signals: dict | None = None) -> None:
         self.host_bus.send(self.codec.encode(name, signals))

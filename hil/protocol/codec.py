@@ -25,6 +25,7 @@ from hil.protocol.packers import MessagePacker, PackError
 DBC_PATH = Path(__file__).with_name("drive.dbc")
 NODE_SHIFT = 5
 CMD_MASK = 0x1F
+BENCH_DRIVE_CMD = 0x1F   # Bench_Drive (drive.dbc): the drive-sent extension of 11-bit ids
 NODE_MASK = 0x3F
 MAX_NODE = 63
 

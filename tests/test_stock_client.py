@@ -1,0 +1,92 @@
+"""A stock CAN Simple client (no tuning host) against `firmware-sim` in real time over the netns
+bus: it sees an ODrive's own traffic (heartbeat, encoder estimates, answers to its requests) and
+none of the bench's extensions, which go out only once a host has spoken them.
+
+The client is written from ODrive's CAN Simple layout with struct, not from the project's DBC.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from collections import Counter
+from pathlib import Path
+
+from helpers import HANG_S, stop, wait_for_line
+from helpers import netns_popen as _popen
+
+BIN = Path(sys.executable).parent
+REALTIME = "configs/bench/realtime-netns.yaml"
+SECONDS = 4.0
+
+STOCK_CLIENT = r'''
+# A stock ODrive CAN Simple client (firmware 0.5): closed loop, Set_Input_Vel every 20 ms, a few
+# RTR requests; counts by command id what the drive at node 0 sends. struct only, no project code.
+import json, struct, sys, time
+import can
+
+NODE, SECONDS = 0, float(sys.argv[1])
+bus = can.Bus(**json.loads(sys.argv[2]))
+def send(cmd, data=b"", rtr=False):
+    bus.send(can.Message(arbitration_id=NODE << 5 | cmd, data=data, is_extended_id=False, is_remote_frame=rtr,
+                         dlc=8 if rtr else len(data)))
+t_end = time.monotonic() + 10.0
+while time.monotonic() < t_end:             # the drive's idle heartbeat first
+    m = bus.recv(0.1)
+    if m is not None and m.arbitration_id == (NODE << 5 | 0x001) and not m.is_extended_id:
+        break
+send(0x007, struct.pack("<I4x", 8))          # Set_Axis_State: CLOSED_LOOP_CONTROL
+counts, mine, extended = {}, 0, 0
+t0 = time.monotonic()
+nxt, rtr_at = t0, [t0 + 1.0, t0 + 2.0, t0 + 3.0]
+while time.monotonic() - t0 < SECONDS:
+    now = time.monotonic()
+    if now >= nxt:
+        send(0x00D, struct.pack("<ff", 12.0, 0.0))   # Set_Input_Vel: 12 rev/s
+        nxt += 0.02
+    if rtr_at and now >= rtr_at[0]:
+        rtr_at.pop(0)
+        send(0x009, rtr=True)                        # Get_Encoder_Estimates
+        send(0x014, rtr=True)                        # Get_Iq
+    m = bus.recv(0.002)
+    if m is None:
+        continue
+    if m.is_extended_id:
+        extended += 1
+        continue
+    node, cmd = m.arbitration_id >> 5, m.arbitration_id & 0x1F
+    if node == NODE and not m.is_remote_frame and cmd not in (0x007, 0x00D):   # (not our own frames' echo)
+        counts[str(cmd)] = counts.get(str(cmd), 0) + 1
+send(0x007, struct.pack("<I4x", 1))          # IDLE
+print(json.dumps({"counts": counts, "extended": extended, "seconds": SECONDS}), flush=True)
+bus.shutdown()
+'''
+
+
+def test_a_stock_client_sees_only_odrive_traffic(netns, tmp_path):
+    import yaml
+
+    bus = yaml.safe_load(Path("configs/bus/netns-udp.yaml").read_text())
+    log = tmp_path / "drive.log"
+    drive = _popen(netns, str(BIN / "firmware-sim"), "--config", REALTIME, "--log", str(log),
+                   "--set", f"scenario.duration_s={SECONDS + 1.5}", "--set", "link.watchdog_timeout_s=0.5")
+    client = _popen(netns, sys.executable, "-c", STOCK_CLIENT, str(SECONDS), json.dumps(bus))
+    try:
+        out, err = client.communicate(timeout=HANG_S)
+        wait_for_line(log, "done:")
+        d_out, _ = drive.communicate(timeout=HANG_S)
+    finally:
+        stop(client, drive)
+    assert client.returncode == 0, err
+    seen = json.loads(out)
+    counts = Counter({int(k): v for k, v in seen["counts"].items()})
+    assert seen["extended"] == 0 and counts[0x1F] == 0                   # no extension frame at all
+    assert set(counts) <= {0x001, 0x009, 0x014}                            # heartbeat, estimates, Get_Iq
+    per_s = sum(counts.values()) / SECONDS
+    assert counts[0x001] >= 10 * SECONDS * 0.8 and counts[0x009] >= 100 * SECONDS * 0.8
+    assert per_s <= 150, counts
+    summary = json.loads(d_out.strip().splitlines()[-1])
+    assert summary["windows"] == 0 and summary["withheld"] > 0 and summary["started"]
+    print(f"stock client: {per_s:.0f} frames/s from the drive {dict(counts)}; drive behind the wall clock "
+          f"{summary['realtime']['behind_ms']} ms, lag max {summary['realtime']['lag_ms']['max']} ms, "
+          f"CPU {summary['cpu_pct']} %")
