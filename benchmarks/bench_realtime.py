@@ -10,6 +10,13 @@ seconds: how long it stops them), so that a bad run can be told from a bad minut
   python benchmarks/bench_realtime.py --runs 3
   python benchmarks/bench_realtime.py --config configs/bench/lockstep-netns.yaml --set time_mode=realtime
   python benchmarks/bench_realtime.py --set realtime.drive.cpu_affinity=[1] --set realtime.host.cpu_affinity=[0]
+  python benchmarks/bench_realtime.py --cpu-share 0.4      # each side on 40 % of a core: a 2.5x slower machine
+
+--cpu-share F starts the drive (firmware-sim) and the host (hil bench, no --spawn-drive) each in a
+cgroup limited to a fraction F of a core (benchmarks/cpushare.py), and measures how well that
+stands in for a slower machine: the in-process cycle (`hil simulate --json`, NOC seed 1) free,
+under the share, and under the share with SCHED_FIFO (`chrt -f 50`, as the bench's sides run),
+with their ratios (`cpu_share`), and the kernel's throttling of each side.
 
 Prints ONE JSON object: the machine (lscpu's model name, CPUs, kernel), the config and overrides,
 per run: deadline_misses, late_effects (count and % of cycles), unacked, frames lost, cycles,
@@ -53,20 +60,55 @@ def _pct(part, whole) -> float | None:
     return None if part is None or not whole else round(100.0 * part / whole, 3)
 
 
-def one_run(netns: str, config: str, sets: list[str]) -> dict:
-    """One `hil bench --spawn-drive --json` in the namespace: its figures, or its error."""
-    cmd = [str(NETNS), "exec", netns, str(BIN / "hil"), "bench", "--config", config, "--spawn-drive", "--json"]
-    for s in sets:
-        cmd += ["--set", s]
-    t0 = time.monotonic()
+def _sets(sets: list[str]) -> list[str]:
+    return [a for s in sets for a in ("--set", s)]
+
+
+def _apart(netns: str, config: str, sets: list[str], share) -> tuple[subprocess.CompletedProcess, dict | None]:
+    """The drive and the host as two commands, each in its cgroup of `share` (CpuShare): the
+    host's result, and the drive's figures (as hil bench --spawn-drive reports them)."""
+    run = [str(NETNS), "exec", netns]
+    drive = subprocess.Popen(run + share.wrap("drive", [str(BIN / "firmware-sim"), "--config", config,
+                                                        *_sets(sets)]),
+                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, cwd=ROOT)
     try:
-        r = subprocess.run(cmd, capture_output=True, text=True, timeout=RUN_TIMEOUT_S, cwd=ROOT)
+        r = subprocess.run(run + share.wrap("host", [str(BIN / "hil"), "bench", "--config", config, "--json",
+                                                     *_sets(sets)]),
+                           capture_output=True, text=True, timeout=RUN_TIMEOUT_S, cwd=ROOT)
+        text, _ = drive.communicate(timeout=RUN_TIMEOUT_S)
+    finally:
+        if drive.poll() is None:
+            drive.kill()
+            drive.communicate()
+    lines = (text or "").strip().splitlines()
+    d = json.loads(lines[-1]) if lines else None
+    if d is None:
+        return r, None
+    from hil.host.drive_process import drive_figures
+
+    return r, drive_figures(d if "axes" in d else {**d, "axes": [d]})
+
+
+def one_run(netns: str, config: str, sets: list[str], share=None) -> dict:
+    """One `hil bench --spawn-drive --json` in the namespace (with share: the two sides apart,
+    each in its cgroup): its figures, or its error."""
+    t0 = time.monotonic()
+    drive_figs = None
+    try:
+        if share is None:
+            cmd = [str(NETNS), "exec", netns, str(BIN / "hil"), "bench", "--config", config, "--spawn-drive", "--json",
+                   *_sets(sets)]
+            r = subprocess.run(cmd, capture_output=True, text=True, timeout=RUN_TIMEOUT_S, cwd=ROOT)
+        else:
+            r, drive_figs = _apart(netns, config, sets, share)
     except subprocess.TimeoutExpired:
         return {"error": f"no result within {RUN_TIMEOUT_S:.0f} s"}
     lines = r.stdout.strip().splitlines()
     if r.returncode != 0 or not lines:
         return {"error": f"exit {r.returncode}: {r.stderr.strip()[-2000:]}"}
     out = json.loads(lines[-1])
+    if drive_figs is not None:
+        out["drive"] = drive_figs
     cycles = out.get("cycles")
     cyc = out.get("cycle_us") or {}
     row = {
@@ -160,6 +202,24 @@ def summary(rows: list[dict]) -> dict:
     }
 
 
+def in_process_cycle(share) -> dict:
+    """`hil simulate --json` (NOC seed 1): cycle us free, under the share, and under it with
+    SCHED_FIFO; ratios to free (how well the share stands in for a slower machine)."""
+    base = [str(BIN / "hil"), "simulate", "--condition", "noc", "--seed", "1", "--json"]
+    runs = {"free": base, "share": share.wrap("host", base),
+            "share_fifo": share.wrap("host", ["chrt", "-f", "50", *base])}
+    out: dict = {}
+    for name, cmd in runs.items():
+        r = subprocess.run(cmd, capture_output=True, text=True, timeout=RUN_TIMEOUT_S, cwd=ROOT)
+        lines = r.stdout.strip().splitlines()
+        out[name] = json.loads(lines[-1])["cycle_us"] if r.returncode == 0 and lines else {"error": r.stderr[-500:]}
+    free = out["free"]
+    for name in ("share", "share_fifo"):
+        if "p50" in out[name] and "p50" in free:
+            out[f"{name}_ratio"] = {q: round(out[name][q] / free[q], 3) for q in ("p50", "p99")}
+    return out
+
+
 def stalls(seconds: float) -> dict:
     sys.path.insert(0, str(ROOT / "benchmarks"))
     from machine_stalls import stalls as probe
@@ -177,9 +237,21 @@ def main(argv: list[str] | None = None) -> int:
                     help="passed to each `hil bench` (e.g. time_mode=realtime on lockstep-netns.yaml)")
     ap.add_argument("--stall-seconds", type=float, default=3.0, metavar="S",
                     help="how long machine_stalls.py probes after the runs (default 3; 0: skip)")
+    ap.add_argument("--cpu-share", type=float, metavar="F",
+                    help="each side in a cgroup limited to a fraction F of a core (root; F <= 0.47 with SCHED_FIFO)")
     args = ap.parse_args(argv)
     if args.runs < 1:
         ap.error("--runs must be at least 1")
+    share = None
+    if args.cpu_share is not None:
+        sys.path.insert(0, str(ROOT / "benchmarks"))
+        from cpushare import CpuShare
+
+        try:
+            share = CpuShare(args.cpu_share)
+        except (ValueError, OSError) as e:
+            print(f"bench_realtime.py: --cpu-share: {e}", file=sys.stderr)
+            return 2
     problem = netns_problem()
     if problem:
         print(f"bench_realtime.py: {problem}", file=sys.stderr)
@@ -190,19 +262,26 @@ def main(argv: list[str] | None = None) -> int:
         print(f"bench_realtime.py: cannot create network namespace {ns}: {up.stderr.strip()}", file=sys.stderr)
         return 2
     rows: list[dict] = []
+    shared = None
     try:
         t0 = time.time()
         for i in range(1, args.runs + 1):
-            row = one_run(ns, args.config, args.sets)
+            row = one_run(ns, args.config, args.sets, share)
             rows.append(row)
             print(progress(i, args.runs, row), file=sys.stderr, flush=True)
+        if share is not None:
+            shared = {"share": args.cpu_share, **share.settings(), "throttled": share.throttled(),
+                      "in_process_cycle_us": in_process_cycle(share)}
         probe = stalls(args.stall_seconds) if args.stall_seconds > 0 else None
         t1 = time.time()
     finally:
         subprocess.run([str(NETNS), "down", ns], capture_output=True, text=True)
+        if share is not None:
+            share.remove()
     result = {"benchmark": "bench_realtime", "machine": machine(), "config": args.config, "sets": args.sets,
               "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(t0)), "seconds": round(t1 - t0, 1),
-              "runs": rows, "machine_stalls": probe, "summary": summary(rows)}
+              "runs": rows, "machine_stalls": probe, "summary": summary(rows),
+              **({"cpu_share": shared} if shared is not None else {})}
     json.dump(result, sys.stdout)
     sys.stdout.write("\n")
     return 0 if all("error" not in r for r in rows) else 1

@@ -45,6 +45,7 @@ DEFAULT_CONFIG = "configs/bench/realtime-netns.yaml"
 DOC_STEPS = (150.0, 100.0, 125.0)     # rad/s, one a second (configs/scenarios/doc.yaml)
 RSS_GROWTH_MAX = 1.05                 # issue 22: peak RSS / RSS after the first minute
 EDGE_S = 0.05                         # --passive: frames this close to either end are not compared (s)
+SLACK_S = 0.01                        # --passive: how far apart two records may stamp one frame (s)
 TICKS = os.sysconf("SC_CLK_TCK")
 
 
@@ -126,8 +127,14 @@ def compare_passive(files: list[Path], passive: Path) -> dict:
     if not split:
         return {"error": "the tune recorded no frame"}
     t0, t1 = min(t for t, *_ in split) + EDGE_S, max(t for t, *_ in split) - EDGE_S
-    held = Counter((i, d) for t, i, d in split if t0 <= t <= t1)
-    seen = Counter((i, d) for t, i, d in frames(passive) if t0 <= t <= t1)
+    passive_frames = frames(passive)
+
+    def within(fr, slack):
+        return Counter((i, d) for t, i, d in fr if t0 - slack <= t <= t1 + slack)
+
+    # each side in the span against the other in a span SLACK_S wider (two processes' stamps)
+    held, seen = within(split, 0.0), within(passive_frames, 0.0)
+    only_passive, only_split = seen - within(split, SLACK_S), held - within(passive_frames, SLACK_S)
     codec = P.Codec(0)
 
     def named(c: Counter) -> dict:
@@ -143,7 +150,7 @@ def compare_passive(files: list[Path], passive: Path) -> dict:
         return dict(out)
 
     return {"span_s": round(t1 - t0, 3), "frames_in_both": sum((held & seen).values()),
-            "only_passive": named(seen - held), "only_split_files": named(held - seen),
+            "only_passive": named(only_passive), "only_split_files": named(only_split),
             "host_heartbeat_mux": P.HOST_HEARTBEAT}
 
 
@@ -159,7 +166,8 @@ def plot(samples: list[dict], path: Path) -> None:
         if any(s.get(who) for s in samples):
             pts = [(x, s[who]) for x, s in zip(t, samples, strict=True) if s.get(who)]
             ax[0].plot([p[0] for p in pts], [p[1]["rss_mb"] for p in pts], label=who)
-            ax[1].plot([p[0] for p in pts], [p[1].get("cpu_pct") or 0 for p in pts], label=who)
+            # (a gap: a new writer process, its first interval unknown)
+            ax[1].plot([p[0] for p in pts], [p[1].get("cpu_pct", float("nan")) for p in pts], label=who)
     ax[0].set_ylabel("RSS (MB)")
     ax[1].set_ylabel("CPU (% of a core)")
     ax[2].plot(t, [s["record_mb"] for s in samples])

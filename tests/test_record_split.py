@@ -22,6 +22,7 @@ from hil.record.reader import read_log
 BIN = Path(sys.executable).parent
 LOCKSTEP = "configs/bench/lockstep-netns.yaml"
 EDGE_S = 0.05     # frames this close to the tune record's first or last are left out (two processes' clocks)
+SLACK_S = 0.01    # how far apart the two records may stamp one frame (s)
 
 
 def _frames(path: Path) -> list[tuple[float, int, tuple]]:
@@ -53,9 +54,16 @@ def test_split_files_together_equal_a_passive_record_beside_them(netns, tmp_path
     t0, t1 = min(t for t, *_ in split) + EDGE_S, max(t for t, *_ in split) - EDGE_S
     heartbeat = P.Codec(0).encode("Bench_Host", {"Host_Mux": P.HOST_HEARTBEAT, "Host_Counter": 0, "Host_State": 1})
     hb = (heartbeat.arbitration_id, tuple(heartbeat.data))
-    seen = Counter((i, d) for t, i, d in _frames(passive_rec) if t0 <= t <= t1)
-    held = Counter((i, d) for t, i, d in split if t0 <= t <= t1)
-    missing, extra = seen - held, held - seen
+    passive_frames = _frames(passive_rec)
+
+    def within(frames, slack):
+        return Counter((i, d) for t, i, d in frames if t0 - slack <= t <= t1 + slack)
+
+    # each side's frames in the span against the other's in a span SLACK_S wider: the two
+    # processes stamp one frame a fraction of a millisecond apart
+    missing = within(passive_frames, 0.0) - within(split, SLACK_S)
+    extra = within(split, 0.0) - within(passive_frames, SLACK_S)
+    held = within(split, 0.0)
     assert set(missing) <= {hb} and missing[hb] > 0, missing     # only the host's heartbeats
     assert not extra, extra
     print(f"{len(files)} files, {sum(held.values())} frames in both; the host's heartbeats only on the "
