@@ -67,12 +67,12 @@ def _sets(sets: list[str]) -> list[str]:
 def _apart(netns: str, config: str, sets: list[str], share) -> tuple[subprocess.CompletedProcess, dict | None]:
     """The drive and the host as two commands, each in its cgroup of `share` (CpuShare): the
     host's result, and the drive's figures (as hil bench --spawn-drive reports them)."""
-    run = [str(NETNS), "exec", netns]
-    drive = subprocess.Popen(run + share.wrap("drive", [str(BIN / "firmware-sim"), "--config", config,
+    run = [str(NETNS), "exec", netns]   # (inside the group before the namespace: `ip netns exec` hides /sys's cgroups)
+    drive = subprocess.Popen(share.wrap("drive", run + [str(BIN / "firmware-sim"), "--config", config,
                                                         *_sets(sets)]),
                              stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, cwd=ROOT)
     try:
-        r = subprocess.run(run + share.wrap("host", [str(BIN / "hil"), "bench", "--config", config, "--json",
+        r = subprocess.run(share.wrap("host", run + [str(BIN / "hil"), "bench", "--config", config, "--json",
                                                      *_sets(sets)]),
                            capture_output=True, text=True, timeout=RUN_TIMEOUT_S, cwd=ROOT)
         text, _ = drive.communicate(timeout=RUN_TIMEOUT_S)
@@ -206,17 +206,16 @@ def in_process_cycle(share) -> dict:
     """`hil simulate --json` (NOC seed 1): cycle us free, under the share, and under it with
     SCHED_FIFO; ratios to free (how well the share stands in for a slower machine)."""
     base = [str(BIN / "hil"), "simulate", "--condition", "noc", "--seed", "1", "--json"]
-    runs = {"free": base, "share": share.wrap("host", base),
-            "share_fifo": share.wrap("host", ["chrt", "-f", "50", *base])}
+    fifo = ["chrt", "-f", "50", *base]
+    runs = {"free": base, "free_fifo": fifo, "share": share.wrap("host", base), "share_fifo": share.wrap("host", fifo)}
     out: dict = {}
     for name, cmd in runs.items():
         r = subprocess.run(cmd, capture_output=True, text=True, timeout=RUN_TIMEOUT_S, cwd=ROOT)
         lines = r.stdout.strip().splitlines()
         out[name] = json.loads(lines[-1])["cycle_us"] if r.returncode == 0 and lines else {"error": r.stderr[-500:]}
-    free = out["free"]
-    for name in ("share", "share_fifo"):
-        if "p50" in out[name] and "p50" in free:
-            out[f"{name}_ratio"] = {q: round(out[name][q] / free[q], 3) for q in ("p50", "p99")}
+    for name, ref in (("share", "free"), ("share_fifo", "free_fifo")):
+        if "p50" in out[name] and "p50" in out[ref]:
+            out[f"{name}_ratio"] = {q: round(out[name][q] / out[ref][q], 3) for q in ("p50", "p99")}
     return out
 
 
@@ -270,7 +269,7 @@ def main(argv: list[str] | None = None) -> int:
             rows.append(row)
             print(progress(i, args.runs, row), file=sys.stderr, flush=True)
         if share is not None:
-            shared = {"share": args.cpu_share, **share.settings(), "throttled": share.throttled(),
+            shared = {"share": args.cpu_share, **share.settings(), "throttled_in_the_runs": share.throttled(),
                       "in_process_cycle_us": in_process_cycle(share)}
         probe = stalls(args.stall_seconds) if args.stall_seconds > 0 else None
         t1 = time.time()
