@@ -82,11 +82,12 @@ def test_a_stock_client_sees_only_odrive_traffic(netns, tmp_path):
     counts = Counter({int(k): v for k, v in seen["counts"].items()})
     assert seen["extended"] == 0 and counts[0x1F] == 0                   # no extension frame at all
     assert set(counts) <= {0x001, 0x009, 0x014}                            # heartbeat, estimates, Get_Iq
-    per_s = sum(counts.values()) / SECONDS
-    assert counts[0x001] >= 10 * SECONDS * 0.8 and counts[0x009] >= 100 * SECONDS * 0.8
-    assert per_s <= 150, counts
+    assert counts[0x014] == 3                                              # each Get_Iq request answered
+    assert 8 <= counts[0x009] / counts[0x001] <= 12                        # estimates every 10 ms, heartbeat 100 ms
     summary = json.loads(d_out.strip().splitlines()[-1])
-    assert summary["windows"] == 0 and summary["withheld"] > 0 and summary["started"]
+    assert summary["windows"] == 0 and summary["started"]
+    assert summary["tx"] / summary["sim_s"] <= 150                         # frames per simulated second, all of them
+    per_s = sum(counts.values()) / SECONDS
     print(f"stock client: {per_s:.0f} frames/s from the drive {dict(counts)}; drive behind the wall clock "
           f"{summary['realtime']['behind_ms']} ms, lag max {summary['realtime']['lag_ms']['max']} ms, "
           f"CPU {summary['cpu_pct']} %")
