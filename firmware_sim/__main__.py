@@ -38,6 +38,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--record-every", type=float, default=1e-3, metavar="S",
                     help="with --record: the truth trace's sample spacing (default 1e-3 s: 1 kHz)")
     args = ap.parse_args(argv)
+    if args.record_every <= 0:
+        ap.error(f"--record-every must be > 0 s, got {args.record_every}")
     logging.basicConfig(filename=args.log, level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     from hil.config import ConfigError, load_bench, parse_nodes
 

@@ -33,7 +33,6 @@ class DriveRecord:
                             bus_channel=str(bench["bus"].get("channel", "")), background=background)
         self.rec.config(bench)
         self.every_s = every_s
-        self.path = Path(path)
 
     def attach(self, drive) -> None:
         """Record this drive: its frames, gains, watchdog and truth."""
