@@ -133,6 +133,7 @@ def test_cansend_set_vel_gains_in_odrive_layout(idle_drive):
     nan = struct.pack("<ff", math.nan, 1.0).hex().upper()
     big = struct.pack("<ff", 1.0, 1e6).hex().upper()
     dump = _dump("01F:7FF", 5)                            # Bench_Drive: Gains_Ack and Error_Report
+    _cansend("01E#0000000000000000")                      # a Bench_Host heartbeat: this host speaks the extensions
     for data in (good, nan, big):
         _cansend(f"01B#{data}")
     out, err = dump.communicate(timeout=120)
