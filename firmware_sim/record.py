@@ -10,6 +10,7 @@ checks the host's record against it.
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import numpy as np
@@ -37,7 +38,7 @@ class DriveRecord:
     def attach(self, drive) -> None:
         """Record this drive: its frames, gains, watchdog and truth."""
         drive.recorder = self
-        drive.runner.tap = TruthTap(self, drive.codec.node, drive.dt, max(1, round(self.every_s / drive.dt)))
+        attach_truth(self, drive, self.every_s)
 
     def frame(self, direction: str, m) -> None:
         self.rec.frame(direction, m)
@@ -58,9 +59,12 @@ class DriveRecord:
                                          **detail})
         self.rec.flush(force=True)
 
-    def truth(self, node: int, t0: float, rows: np.ndarray) -> None:
+    def truth(self, node: int, t0: float, rows: np.ndarray, gains: np.ndarray) -> None:
+        """Rows [t, *TRACE_COLUMNS] and the gains in force at each (n, 2): the exact /plant/trace
+        and the plottable /plant/truth."""
         self.rec.trace(t0, ["node", "t", *TRACE_COLUMNS],
                        np.column_stack([np.full(len(rows), node), rows]))
+        self.rec.truth(truth_rows(rows, gains), node=node)
         self.rec.flush()
 
     def finish(self, summary: dict) -> None:
@@ -80,36 +84,66 @@ def record_drives(path: str | Path | None, bench: dict, drives: list, every_s: f
 
 
 def finish_record(rec: DriveRecord | None, drives: list, summary: dict) -> None:
-    """The truth still waiting, the summary, the file closed whole."""
-    if rec is None:
-        return
+    """The truth still waiting (into whichever record taps the drives), then this record's
+    summary and the file closed whole."""
     for d in drives:
         if d.runner.tap is not None:
             d.runner.tap.flush()
-    rec.finish(summary)
+    if rec is not None:
+        rec.finish(summary)
+
+
+_W, _REF, _IA, _IB, _U = (1 + TRACE_COLUMNS.index(c) for c in ("w_true", "ref", "ia_meas", "ib_meas", "u"))
+
+
+def truth_rows(rows: np.ndarray, gains: np.ndarray) -> np.ndarray:
+    """/plant/truth rows (hil.record.schemas.TRUTH_FIELDS: t, w, ref, ia, ib, u, kp, ki) of trace
+    rows [t, *TRACE_COLUMNS] and the gains (n, 2) in force at each: the true speed, the measured
+    currents (the plant keeps no others)."""
+    return np.column_stack([rows[:, [0, _W, _REF, _IA, _IB, _U]], gains])
+
+
+def attach_truth(record, drive, every_s: float) -> None:
+    """Tap the drive's plant for record.truth(node, t0, rows, gains) every every_s (s)."""
+    drive.runner.tap = TruthTap(record, drive.runner, drive.codec.node, drive.dt, max(1, round(every_s / drive.dt)))
+
+
+class HostTruth:
+    """The truth of a drive in the host's process (hil bench on the in-process bus), into the
+    host's record: /plant/truth only (the drive's own record keeps the exact trace)."""
+
+    def __init__(self, recorder: Recorder):
+        self.rec = recorder
+
+    def truth(self, node: int, t0: float, rows: np.ndarray, gains: np.ndarray) -> None:
+        self.rec.truth(truth_rows(rows, gains), node=node)
 
 
 class TruthTap:
-    """Takes every `every`-th sample of the plant's trace as the runner advances (PlantRunner.tap)
-    and hands them to the record TRUTH_ROWS at a time, with their times (s)."""
+    """Takes every `every`-th sample of the plant's trace as the runner advances (PlantRunner.tap),
+    with the gains in force, and hands them to the record TRUTH_ROWS at a time, with their times (s)."""
 
-    def __init__(self, record: DriveRecord, node: int, dt: float, every: int):
-        self.record, self.node, self.dt, self.every = record, node, dt, every
+    def __init__(self, record, runner, node: int, dt: float, every: int):
+        self.record, self.runner, self.node, self.dt, self.every = record, runner, node, dt, every
         self.rows: list[np.ndarray] = []
+        self.gains: list[np.ndarray] = []
         self.n = 0
 
     def __call__(self, k0: int, trace: np.ndarray) -> None:
+        if k0 == 0:   # the plant's first samples: the run's start on the record's clock (its /plant/truth t = 0)
+            self.record.rec.run_start_ns = time.time_ns() - round(len(trace) * self.dt * 1e9)
         first = (-k0) % self.every
         if first >= len(trace):
             return
         ks = np.arange(k0 + first, k0 + len(trace), self.every)
         self.rows.append(np.column_stack([ks * self.dt, trace[first::self.every]]))
+        self.gains.append(np.tile(self.runner.gains, (len(ks), 1)))   # (constant over one advance)
         self.n += len(ks)
         if self.n >= TRUTH_ROWS:
             self.flush()
 
     def flush(self) -> None:
         if self.rows:
-            rows = np.vstack(self.rows)
-            self.rows, self.n = [], 0
-            self.record.truth(self.node, float(rows[0, 0]), rows)
+            rows, gains = np.vstack(self.rows), np.vstack(self.gains)
+            self.rows, self.gains, self.n = [], [], 0
+            self.record.truth(self.node, float(rows[0, 0]), rows, gains)

@@ -83,3 +83,78 @@ def kill_mid_run(log: Path, drive: subprocess.Popen, host: subprocess.Popen, vic
         return survivor.communicate(timeout=HANG_S)
     finally:
         stop(host, drive)
+
+
+# ---------------------------------------------------------------------------- strict schemas
+
+_SCALARS = ("boolean", "string", "number", "integer")
+
+
+def foxglove_schema_problems(schema: dict, path: str = "") -> list[str]:
+    """Why Foxglove's JSON-schema parser (foxglove/studio and Lichtblick, packages/mcap-support,
+    parseJsonSchema) would reject a channel with this schema: every object has "type": "object"
+    and "properties"; every field one type out of boolean, string (no contentEncoding but base64),
+    number, integer, object, array, or a oneOf of numeric consts; every array "items" of
+    boolean, string (no contentEncoding), number, integer or object. A port of its rules, as a test
+    oracle (the parser itself is TypeScript)."""
+    where = path or "the root"
+    if schema.get("type") != "object":
+        return [f"{where}: type {schema.get('type')!r}, expected 'object'"]
+    if not isinstance(schema.get("properties"), dict):
+        return [f"{where}: an object without properties"]
+    problems = []
+    for name, field in schema["properties"].items():
+        at = f"{path}.{name}" if path else name
+        if isinstance(field.get("oneOf"), list):
+            if not all(isinstance(alt.get("const"), int) for alt in field["oneOf"]):
+                problems.append(f"{at}: oneOf alternatives must be numeric consts")
+            continue
+        kind = field.get("type")
+        if kind == "string" and field.get("contentEncoding") not in (None, "base64"):
+            problems.append(f"{at}: contentEncoding {field['contentEncoding']!r}")
+        elif kind == "object":
+            problems += foxglove_schema_problems(field, at)
+        elif kind == "array":
+            items = field.get("items")
+            if not isinstance(items, dict):
+                problems.append(f"{at}: an array without items")
+            elif items.get("type") == "object":
+                problems += foxglove_schema_problems(items, at + "[]")
+            elif items.get("type") not in _SCALARS:
+                problems.append(f"{at}[]: items of type {items.get('type')!r}")
+            elif items.get("type") == "string" and "contentEncoding" in items:
+                problems.append(f"{at}[]: contentEncoding in array items")
+        elif kind not in _SCALARS:
+            problems.append(f"{at}: type {kind!r}")
+    return problems
+
+
+def _not_json(token: str):
+    raise AssertionError(f"{token} is not JSON (RFC 8259): JavaScript's JSON.parse, and so Foxglove, rejects it")
+
+
+def assert_strict_record(path: Path) -> dict[str, int]:
+    """Every channel of the MCAP file at path has a jsonschema schema that Foxglove's parser takes
+    and that is valid JSON Schema, and every message is strict JSON that validates against it
+    (jsonschema as the oracle). Returns the messages checked per topic."""
+    import jsonschema
+    from mcap.reader import make_reader
+
+    counts: dict[str, int] = {}
+    validators: dict[int, object] = {}
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        for schema, channel, message in reader.iter_messages():
+            if channel.id not in validators:
+                assert schema.encoding == "jsonschema" and channel.message_encoding == "json", channel.topic
+                s = json.loads(schema.data)
+                assert foxglove_schema_problems(s) == [], (channel.topic, foxglove_schema_problems(s))
+                cls = jsonschema.validators.validator_for(s)
+                cls.check_schema(s)
+                validators[channel.id] = cls(s)
+
+            obj = json.loads(message.data, parse_constant=_not_json)
+            errors = [e.message for e in validators[channel.id].iter_errors(obj)]
+            assert errors == [], (channel.topic, errors[:3], obj)
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+    return counts

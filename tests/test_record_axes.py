@@ -17,7 +17,7 @@ from pathlib import Path
 
 import cantools
 import pytest
-from helpers import rewrite_record
+from helpers import assert_strict_record, rewrite_record
 
 from hil.cli import main
 from hil.record.audit import audit
@@ -51,6 +51,12 @@ def records(tmp_path_factory) -> dict:
 
 def f32(x: float) -> float:
     return struct.unpack("<f", struct.pack("<f", x))[0]
+
+
+@pytest.mark.parametrize("name", list(CONFIGS))
+def test_the_record_of_several_axes_is_strict(records, name):
+    counts = assert_strict_record(records[name][0])
+    assert counts["/tuner/cycles"] == 600 * len(NODES[name])
 
 
 @pytest.mark.parametrize("name", list(CONFIGS))

@@ -13,7 +13,7 @@ import time
 from collections import Counter
 from pathlib import Path
 
-from helpers import HANG_S, stop, wait_for_line
+from helpers import HANG_S, assert_strict_record, stop, wait_for_line
 from helpers import netns_popen as _popen
 
 from hil.protocol import codec as P
@@ -66,5 +66,8 @@ def test_split_files_together_equal_a_passive_record_beside_them(netns, tmp_path
     held = within(split, 0.0)
     assert set(missing) <= {hb} and missing[hb] > 0, missing     # only the host's heartbeats
     assert not extra, extra
+    # the passive record and each split file open in Foxglove: strict schemas, valid messages
+    assert assert_strict_record(passive_rec)["/can/frames"] == len(passive_frames)
+    assert sum(assert_strict_record(f).get("/can/frames", 0) for f in files) == len(split)
     print(f"{len(files)} files, {sum(held.values())} frames in both; the host's heartbeats only on the "
           f"passive record: {missing[hb]}")

@@ -45,6 +45,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--drive-log", metavar="FILE",
                    help="where a spawned firmware-sim process logs (default: a temp file, kept only if the run fails)")
     p.add_argument("--record", metavar="LOG.mcap", help="write the run's MCAP record (frames, cycles, config, summary)")
+    p.add_argument("--truth-hz", type=float, default=1000.0, metavar="HZ",
+                   help="with --record and a drive in this process (--spawn-drive on the virtual bus): "
+                        "/plant/truth's rate (default 1000; a spawned process's truth is in --drive-record)")
     p.add_argument("--drive-record", metavar="DRIVE.mcap",
                    help="with --spawn-drive: the drive's own record (firmware-sim --record), for "
                         "hil audit LOG.mcap --against DRIVE.mcap")
@@ -58,11 +61,14 @@ def run(args: argparse.Namespace) -> int:
 
     sets = list(args.sets)
     bench = load_bench(args.config, sets, seed=args.seed, nodes=parse_nodes(args.nodes))
+    if not args.truth_hz > 0:
+        raise ValueError(f"--truth-hz must be > 0, got {args.truth_hz}")
     if args.drive_record and not args.spawn_drive:
         raise ValueError("--drive-record needs --spawn-drive (a drive of its own: firmware-sim --record)")
     try:
         out = run_bench(bench, args.config, sets, spawn=args.spawn_drive, drive_log=args.drive_log,
-                        record=args.record, seed=args.seed, drive_record=args.drive_record)
+                        record=args.record, seed=args.seed, drive_record=args.drive_record,
+                        truth_every_s=1.0 / args.truth_hz)
     except DriveLost as e:
         print(f"hil bench: {e}", file=sys.stderr)
         return 1

@@ -33,6 +33,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     o.add_argument("--runs", type=int, default=1, metavar="N",
                    help="run seeds SEED..SEED+N-1 and report ISE statistics")
     o.add_argument("--record", metavar="LOG.mcap", help="write the run's MCAP record (one run only)")
+    o.add_argument("--truth-hz", type=float, default=1000.0, metavar="HZ",
+                   help="with --record: /plant/truth's rate (speed, reference, currents, voltage, gains; default 1000)")
     o.add_argument("--json", action="store_true", help="print one JSON object")
 
 
@@ -58,7 +60,8 @@ def _one(args, seed=None):
         if args.strategy:
             cfg["tuner"]["strategy"] = args.strategy
         recorder.config(cfg)
-    result = run_closed_loop(cfg, strategy=args.strategy, gains=gains, recorder=recorder)
+    result = run_closed_loop(cfg, strategy=args.strategy, gains=gains, recorder=recorder,
+                             truth_every_s=1.0 / args.truth_hz)
     out = {"seed": cfg["seed"], "motor": cfg["motor"]["kind"], "condition": cfg["scenario"]["name"],
            "strategy": args.strategy or cfg["tuner"]["strategy"], **result.summary()}
     if recorder is not None:
@@ -74,6 +77,8 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--runs must be >= 1, got {args.runs}")
     if args.record and args.runs > 1:
         raise ValueError("--record writes one run: use it without --runs")
+    if not args.truth_hz > 0:
+        raise ValueError(f"--truth-hz must be > 0, got {args.truth_hz}")
     for name in (args.identifier, args.predictor):
         if name is not None and name not in OPTIMIZER_NAMES:
             raise ValueError(f"unknown optimizer {name!r}; known: {', '.join(OPTIMIZER_NAMES)}")

@@ -38,7 +38,8 @@ class OptimizerState:
 
     @classmethod
     def restore(cls, snap: dict) -> OptimizerState:
-        return cls(rng=np.array([snap["rng"]], dtype=np.uint64), lozi=np.array(snap["lozi"], dtype=np.float64))
+        """From a snapshot; rng an integer or its decimal text (as records write it)."""
+        return cls(rng=np.array([int(snap["rng"])], dtype=np.uint64), lozi=np.array(snap["lozi"], dtype=np.float64))
 
 
 @dataclass

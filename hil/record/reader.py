@@ -11,6 +11,8 @@ from mcap.exceptions import McapError
 from mcap.reader import StreamReader
 from mcap.records import Channel, Footer, Message, Schema
 
+AS_TEXT = ("/config", "/summary")   # written as {"json": text, ...} (strict schemas); read back as the dict
+
 
 @dataclass
 class Log:
@@ -42,7 +44,10 @@ def read_log(path: str | Path) -> Log:
                     channels[rec.id] = rec
                 elif isinstance(rec, Message):
                     topic = channels[rec.channel_id].topic
-                    log.messages.setdefault(topic, []).append((rec.log_time, rec.sequence, json.loads(rec.data)))
+                    obj = json.loads(rec.data)
+                    if topic in AS_TEXT and "json" in obj:
+                        obj = json.loads(obj["json"])
+                    log.messages.setdefault(topic, []).append((rec.log_time, rec.sequence, obj))
                 elif isinstance(rec, Footer):
                     seen_footer = True
         except (McapError, EOFError, ValueError, KeyError, zstandard.ZstdError) as e:   # (a cut or zeroed chunk)

@@ -7,6 +7,7 @@ in a few tens of ms beside a run. Items (plain values, built by writer.Recorder)
   ("frame", direction, id, data, flags, dlc, channel, name, signals, bus time s)
   ("cycle", time ns, record, states bytes, states shape, u bytes)
   ("trace", time ns, t0 s, columns, rows bytes, rows shape)
+  ("truth", run start ns, node or None, rows bytes, rows shape): rows of schemas.TRUTH_FIELDS
   ("json", topic, record, time ns)
   ("metadata", name, {string: string})
 """
@@ -14,6 +15,7 @@ in a few tens of ms beside a run. Items (plain values, built by writer.Recorder)
 from __future__ import annotations
 
 import json
+import math
 import os
 import pickle
 import select
@@ -22,7 +24,7 @@ import struct
 import sys
 
 from hil.record.mcapfast import FastWriter
-from hil.record.schemas import CHANNELS, pack_bytes
+from hil.record.schemas import CHANNELS, TRUTH_FIELDS, pack_bytes
 
 FLAG_EXTENDED, FLAG_REMOTE, FLAG_ERROR, FLAG_FD = 1, 2, 4, 8
 _LEN = struct.Struct("<I")
@@ -41,6 +43,25 @@ def frame_json(direction: str, arbitration_id: int, data: bytes, flags: int, dlc
             f'"is_extended":{_b(flags, FLAG_EXTENDED)},"is_error":{_b(flags, FLAG_ERROR)},'
             f'"is_fd":{_b(flags, FLAG_FD)},"dlc":{dlc},"data":[{",".join(map(str, data))}],'
             f'"direction":"{direction}","channel":{json.dumps(channel)},"counter":{counter}}}').encode()
+
+
+def _drop_nonfinite(obj):
+    """obj without its non-finite floats: dropped from objects (a field without a value is left
+    out), null in arrays."""
+    if isinstance(obj, dict):
+        return {k: _drop_nonfinite(v) for k, v in obj.items() if not (isinstance(v, float) and not math.isfinite(v))}
+    if isinstance(obj, list):
+        return [None if isinstance(v, float) and not math.isfinite(v) else _drop_nonfinite(v) for v in obj]
+    return obj
+
+
+def strict_json(obj) -> bytes:
+    """obj as strict JSON (RFC 8259: no NaN or Infinity, which JavaScript's JSON.parse and so
+    Foxglove reject), compact."""
+    try:
+        return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()
+    except ValueError:
+        return json.dumps(_drop_nonfinite(obj), separators=(",", ":"), allow_nan=False).encode()
 
 
 class Sink:
@@ -62,7 +83,7 @@ class Sink:
         self.bus_channel = bus_channel
 
     def _put(self, topic: str, obj: dict | bytes, t_ns: int) -> None:
-        data = obj if isinstance(obj, bytes) else json.dumps(obj, separators=(",", ":")).encode()
+        data = obj if isinstance(obj, bytes) else strict_json(obj)
         self._w.add_message(self._ch[topic], log_time=t_ns, data=data, publish_time=t_ns, sequence=self._seq)
         self._seq += 1
 
@@ -77,10 +98,26 @@ class Sink:
         elif kind == "trace":
             _k, t_ns, t0, columns, rows, shape = item
             self._put("/plant/trace", {"t": t0, "columns": columns, "rows": pack_bytes(rows, shape)}, t_ns)
+        elif kind == "truth":
+            _k, start_ns, node, rows, shape = item
+            self._truth(start_ns, node, rows, shape)
         elif kind == "metadata":
             self._w.add_metadata(item[1], item[2])
         else:   # ("json", topic, obj, t_ns)
             self._put(item[1], item[2], item[3])
+
+    def _truth(self, start_ns: int, node: int | None, rows: bytes, shape) -> None:
+        """One /plant/truth message per row (TRUTH_FIELDS), at the run's start plus its t."""
+        n, m = shape
+        values = struct.unpack(f"<{n * m}d", rows)
+        head = "" if node is None else f'"node":{node},'
+        for i in range(0, n * m, m):
+            row = dict(zip(TRUTH_FIELDS, values[i:i + m], strict=True))
+            if not all(map(math.isfinite, row.values())):   # (a runaway plant): its finite fields
+                data = strict_json({**({"node": node} if node is not None else {}), **row})
+            else:
+                data = ("{" + head + ",".join(f'"{k}":{v!r}' for k, v in row.items()) + "}").encode()
+            self._put("/plant/truth", data, start_ns + int(row["t"] * 1e9))
 
     def _frame(self, direction, arbitration_id, data, flags, dlc, channel, name, signals, ts) -> None:
         t_ns = int(ts * 1e9)
@@ -90,8 +127,11 @@ class Sink:
         if name is None and self._node_id is not None:
             name, signals = self._decode(arbitration_id, data, flags, dlc, channel, ts)
         if name is not None and "remote" not in signals:
-            self._put("/can/signals", {"message": name, "node": (arbitration_id >> NODE_SHIFT) & NODE_MASK,
-                                       "direction": direction, "signals": signals}, t_ns)
+            obj = {"message": name, "node": (arbitration_id >> NODE_SHIFT) & NODE_MASK, "direction": direction,
+                   "signals": {k: v for k, v in signals.items() if math.isfinite(v)}}
+            if len(obj["signals"]) < len(signals):
+                obj["nonfinite"] = [k for k, v in signals.items() if not math.isfinite(v)]
+            self._put("/can/signals", obj, t_ns)
 
     def _decode(self, arbitration_id, data, flags, dlc, channel, ts):
         """(name, signals) of a frame of the recorder's node, or (None, None) (passive recording)."""

@@ -17,16 +17,19 @@ reader.read_log reads everything before that, and `hil recover` rebuilds a whole
 from __future__ import annotations
 
 import fcntl
+import json
 import logging
+import math
 import select
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
 import can
 
-from hil.record.schemas import array_bytes
+from hil.record.schemas import SUMMARY_SCALARS, THETA_FIELDS, array_bytes
 from hil.record.sink import FLAG_ERROR, FLAG_EXTENDED, FLAG_FD, FLAG_REMOTE, Sink, encode_batch
 
 CHUNK_BYTES = 16 * 1024
@@ -43,9 +46,12 @@ class Recorder:
     def __init__(self, path: str | Path, node_id: int | None = None, chunk_size: int = CHUNK_BYTES,
                  bus_channel: str = "", background: bool = True):
         self.path = Path(path)
+        self.node_id = node_id
+        self.run_start_ns = time.time_ns()   # the run's start on the wall clock: /plant/truth's t = 0
         self.path.parent.mkdir(parents=True, exist_ok=True)
         f = open(self.path, "wb")  # noqa: SIM115 - handed to the sink, which closes it
         self._pending: list[tuple] = []
+        self._lock = threading.Lock()
         self._oldest = 0.0          # time.monotonic() of the oldest item waiting
         self._failed = False
         self.bytes_written = 0
@@ -77,9 +83,15 @@ class Recorder:
             self.flush()
 
     def _queue(self, item: tuple) -> None:
-        if not self._pending:
-            self._oldest = time.monotonic()
-        self._pending.append(item)
+        with self._lock:   # (a drive thread of this process may queue its truth: firmware_sim.record.HostTruth)
+            if not self._pending:
+                self._oldest = time.monotonic()
+            self._pending.append(item)
+
+    def _take(self) -> list[tuple]:
+        with self._lock:
+            pending, self._pending = self._pending, []
+        return pending
 
     def flush(self, force: bool = False) -> None:
         """Hand the queued items over: in process at once; to the writer process once
@@ -87,15 +99,13 @@ class Recorder:
         if not self._pending or self._failed:
             return
         if self._sink is not None:
-            pending, self._pending = self._pending, []
-            for item in pending:
+            for item in self._take():
                 self._sink.handle(item)
             return
         if not force and len(self._pending) < BATCH_ITEMS and time.monotonic() - self._oldest < HANDOVER_S:
             return
-        pending, self._pending = self._pending, []
         try:
-            self._proc.stdin.write(encode_batch(pending))
+            self._proc.stdin.write(encode_batch(self._take()))
             self._proc.stdin.flush()
         except (BrokenPipeError, OSError) as e:
             self._lost(e)
@@ -113,15 +123,8 @@ class Recorder:
         The reference ahead is not stored: replay derives it from the recorded scenario, as the
         host did.
         """
-        obj = {
-            "step": cycle.step, "t": cycle.step * dt if dt else None,
-            "window_seq": getattr(window, "seq", None), "gains_seq": gains_seq, "node": node,
-            "state_before": cycle.state_before, "theta_before": cycle.theta_before,
-            "gains_before": cycle.gains_before, "theta": cycle.theta, "id_cost": cycle.id_cost,
-            "gains": cycle.gains, "pred_cost": cycle.pred_cost, "pred_violations": cycle.pred_violations,
-            "evaluations": cycle.evaluations, "id_us": cycle.id_us, "pred_us": cycle.pred_us,
-            "extra": cycle.extra,   # the tuner's reasons: proposed gains, kept, transient horizon
-        }
+        obj = cycle_record(cycle, window_seq=getattr(window, "seq", None), gains_seq=gains_seq, dt=dt,
+                           node=self.node_id if node is None else node)
         states, shape = array_bytes(window.states)
         self._queue(("cycle", time.time_ns(), obj, states, shape, array_bytes(window.u)[0]))
         self.flush()
@@ -138,7 +141,8 @@ class Recorder:
         self._queue(("metadata", name, dict(data)))
 
     def config(self, cfg: dict) -> None:
-        self._json("/config", cfg)
+        """The resolved config, as JSON text (reader.read_log gives the dict back)."""
+        self._json("/config", {"json": json.dumps(cfg)})
 
     def fault(self, event: dict) -> None:
         """A fault the fault layer injected (hil.bus.faults event: t, direction, kind, id, data)."""
@@ -149,8 +153,21 @@ class Recorder:
         raw, shape = array_bytes(rows)
         self._queue(("trace", time.time_ns(), t0, list(columns), raw, shape))
 
+    def truth(self, rows, node: int | None = None) -> None:
+        """Rows (n, 8) of the plant's truth, columns schemas.TRUTH_FIELDS (t s, w rad/s, ref rad/s,
+        ia A, ib A, u V, kp, ki): one /plant/truth message each, at log time run_start_ns + t."""
+        raw, shape = array_bytes(rows)
+        self._queue(("truth", self.run_start_ns, node, raw, shape))
+
     def summary(self, s: dict) -> None:
-        self._json("/summary", s)
+        """The run's summary as JSON text, its plottable figures beside it (schemas.SUMMARY_SCALARS)."""
+        obj = {"json": json.dumps(s)}
+        for k, kind in SUMMARY_SCALARS.items():
+            v = s.get(k)
+            if isinstance(v, bool) if kind == "boolean" else (isinstance(v, (int, float)) and not isinstance(v, bool)
+                                                               and math.isfinite(v)):
+                obj[k] = int(v) if kind == "integer" else v
+        self._json("/summary", obj)
         self.flush(force=True)
 
     def finish(self, timeout_s: float = 60.0) -> None:
@@ -176,3 +193,30 @@ class Recorder:
                 log.error("recorder: the writer process exited with %s; %s may lack its footer", rc, self.path)
         self.closed = True
         self.bytes_written = self.path.stat().st_size
+
+
+def cycle_record(cycle, window_seq: int | None = None, gains_seq: int | None = None, dt: float | None = None,
+                 node: int | None = None) -> dict:
+    """The /tuner/cycles record of a tuner decision (hil.tuner.catscg.Cycle), window arrays aside:
+    the exact values replay needs, and beside them the scalars a plot wants (schemas.TUNER_CYCLE).
+    Fields without a value (no window number in process, a cost that is not finite) are left out."""
+    extra = {k: v for k, v in cycle.extra.items() if not isinstance(v, float) or math.isfinite(v)}
+    obj = {
+        "step": cycle.step,
+        "kp": cycle.gains[0], "ki": cycle.gains[1], "kp_before": cycle.gains_before[0],
+        "ki_before": cycle.gains_before[1], "cycle_us": cycle.id_us + cycle.pred_us,
+        "kept": bool(extra.get("kept", False)), "transient": bool(extra.get("transient", False)),
+        "state_before": {k: str(v) if k == "rng" else v for k, v in cycle.state_before.items()},
+        "theta_before": cycle.theta_before, "gains_before": cycle.gains_before, "theta": cycle.theta,
+        "gains": cycle.gains, "pred_violations": cycle.pred_violations, "evaluations": cycle.evaluations,
+        "id_us": cycle.id_us, "pred_us": cycle.pred_us,
+        "extra": extra,   # the tuner's reasons: proposed gains, kept, transient horizon
+    }
+    names = THETA_FIELDS.get(len(cycle.theta))
+    if names:
+        obj["theta_by_name"] = dict(zip(names, cycle.theta, strict=True))
+    for k, v in (("t", cycle.step * dt if dt else None), ("window_seq", window_seq), ("gains_seq", gains_seq),
+                 ("node", node), ("id_cost", cycle.id_cost), ("pred_cost", cycle.pred_cost)):
+        if v is not None and math.isfinite(v):
+            obj[k] = v
+    return obj

@@ -29,10 +29,12 @@ def spawn_drive(bench: dict, config_path: str, sets: list[str], log_path: Path |
 
 
 def run_bench(bench: dict, config_path: str, sets: list[str], *, spawn: bool = False, drive_log: str | None = None,
-              record: str | None = None, seed: int | None = None, drive_record: str | None = None) -> dict:
+              record: str | None = None, seed: int | None = None, drive_record: str | None = None,
+              truth_every_s: float = 1e-3) -> dict:
     """Run the scenario of `bench` against its drive(s): Hosts' summary, with the spawned drive's
     figures (`drive`, and `ise_after_startup`), `config`, `log` when recording, `drive_log`;
-    drive_record: the spawned drive's own record (firmware_sim.record).
+    drive_record: the spawned drive's own record (firmware_sim.record); truth_every_s: with record
+    and the drive in this process, /plant/truth's spacing (s).
     Raises DriveLost (its message names the drive's log)."""
     drive = drive_out = None
     drive_process = spawn and bench["bus"]["interface"] != "virtual"   # else a thread logging here
@@ -61,6 +63,8 @@ def run_bench(bench: dict, config_path: str, sets: list[str], *, spawn: bool = F
         host = Hosts(bench, bus, recorder=recorder)
         if spawn:
             drive, drive_out = spawn_drive(bench, config_path, sets, log_path, seed=seed, record=drive_record)
+            if recorder is not None and drive_out is not None and not drive_record:
+                record_truth_here(recorder, drive_out["drives"].values(), truth_every_s)
         # the host's affinity, SCHED_FIFO, memory lock (realtime.host), after the spawn: a child
         # process would inherit them (the drive's own are realtime.drive, applied by firmware-sim)
         rtsched.apply(bench.get("realtime", {}).get("host"), "host", "hil bench")
@@ -96,6 +100,16 @@ def run_bench(bench: dict, config_path: str, sets: list[str], *, spawn: bool = F
     elif log_path is not None:
         log_path.unlink(missing_ok=True)   # the run went well: no temp file left behind
     return out
+
+
+def record_truth_here(recorder, drives, every_s: float) -> None:
+    """The truth of drives in this process (the in-process bus) into the host's record:
+    /plant/truth every every_s (s). (A drive started before its host's start stays idle: nothing
+    is missed.)"""
+    from firmware_sim.record import HostTruth, attach_truth
+
+    for d in drives:
+        attach_truth(HostTruth(recorder), d, every_s)
 
 
 def add_ise_after_startup(out: dict, drive_summary: dict | None, drive_out: dict | None) -> None:
