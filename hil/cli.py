@@ -23,6 +23,7 @@ COMMANDS = {
     "export": "export",
     "report": "report",
     "campaign": "campaign",
+    "keys": "keys",
 }
 
 
