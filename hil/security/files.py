@@ -62,26 +62,28 @@ def _fsync_dir(directory: Path) -> None:
         os.close(fd)
 
 
-def read_private(path: str | os.PathLike, what: str = "key file") -> bytes:
+def read_private(path: str | os.PathLike, what: str = "key file",
+                 error: type[SecurityFileError] = SecurityFileError) -> bytes:
     """The bytes of a file that only its owner may read or write, like ssh's private keys.
 
     The file is opened first and its mode read from the open descriptor (no window between the
     check and the read). Any permission bit for the group or others refuses it, with the command
-    that fixes it: "key file F is readable by others (mode 0644); chmod 600 F"."""
+    that fixes it: "key file F is readable by others (mode 0644); chmod 600 F". Errors are
+    `error` (a SecurityFileError)."""
     path = Path(path)
     try:
         fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0))
     except FileNotFoundError:
-        raise SecurityFileError(f"{what} {path}: no such file") from None
+        raise error(f"{what} {path}: no such file") from None
     except OSError as e:
-        raise SecurityFileError(f"{what} {path}: cannot open it ({e.strerror})") from None
+        raise error(f"{what} {path}: cannot open it ({e.strerror})") from None
     with os.fdopen(fd, "rb") as f:
         st = os.fstat(f.fileno())
         if not stat.S_ISREG(st.st_mode):
-            raise SecurityFileError(f"{what} {path}: not a regular file")
+            raise error(f"{what} {path}: not a regular file")
         problem = too_open(st.st_mode)
         if problem:
-            raise SecurityFileError(f"{what} {path} is {problem} (mode {stat.S_IMODE(st.st_mode):04o}); "
+            raise error(f"{what} {path} is {problem} (mode {stat.S_IMODE(st.st_mode):04o}); "
                                     f"chmod 600 {path}")
         return f.read()
 

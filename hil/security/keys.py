@@ -192,7 +192,7 @@ def write_key_file(path: str | os.PathLike, ring: KeyRing, *, overwrite: bool = 
 def read_master_secret(path: str | os.PathLike) -> bytes:
     """Every byte of a master secret file (a trailing newline included), refused like a key file
     when others may read it, and when it is shorter than 16 bytes."""
-    data = read_private(path, "master secret file")
+    data = read_private(path, "master secret file", KeyFileError)
     if len(data) < MIN_MASTER_SECRET_BYTES:
         raise KeyFileError(f"master secret file {path}: {len(data)} bytes; it needs at least "
                            f"{MIN_MASTER_SECRET_BYTES} (e.g. head -c 32 /dev/urandom > {path})")
@@ -202,13 +202,10 @@ def read_master_secret(path: str | os.PathLike) -> bytes:
 def load_key_file(path: str | os.PathLike) -> KeyRing:
     """The keys of a key file, after its mode check. Every error names the file and the field."""
     path = Path(path)
-    raw = read_private(path, "key file")
-    try:
-        doc = json.loads(raw)
-    except (ValueError, UnicodeDecodeError) as e:
-        # the decoder's exception holds the whole text (keys included): dropped, only its position kept
-        where = f" at line {e.lineno} column {e.colno}" if isinstance(e, json.JSONDecodeError) else ""
-        raise KeyFileError(f"key file {path}: not JSON{where}") from None
+    raw = read_private(path, "key file", KeyFileError)
+    doc, where = _parse_json(raw)
+    if where is not None:
+        raise KeyFileError(f"key file {path}: not JSON{where}")
     if not isinstance(doc, dict) or doc.get("format") != FORMAT:
         raise KeyFileError(f"key file {path}: format: not {FORMAT!r}")
     if doc.get("version") != VERSION:
@@ -232,6 +229,18 @@ def load_key_file(path: str | os.PathLike) -> KeyRing:
     if not keys:
         raise KeyFileError(f"key file {path}: keys: empty")
     return KeyRing(keys, str(doc.get("derivation", "random")), path)
+
+
+def _parse_json(raw: bytes) -> tuple[object, str | None]:
+    """(document, None), or (None, where it is not JSON). The decoder's exception holds the whole
+    text, keys included: only its position leaves this function, and the error is raised by the
+    caller outside the `except`, so that no traceback or __context__ carries it."""
+    try:
+        return json.loads(raw), None
+    except json.JSONDecodeError as e:
+        return None, f" at line {e.lineno} column {e.colno}"
+    except (ValueError, UnicodeDecodeError):
+        return None, " (not UTF-8 text)"
 
 
 def _ranges(nodes: list[int]) -> str:

@@ -8,15 +8,15 @@ AUTOSAR SecOC lays out its data id and freshness value):
                   uint16 (room for extension and 29-bit message numbers)
     2       1     node id (0..63), the node whose key it is: the drive addressed
                   (host_to_drive) or the drive that sends (drive_to_host)
-    3       1     L: the payload's length in bytes (0..255)
-    4       L     payload: the frame's data bytes exactly as on the wire (the gains, little-endian
-                  float32 as CAN Simple)
-    4+L     8     freshness value, uint64: epoch << 32 | counter (freshness.py), all 64 bits,
+    3       L     payload: the frame's data bytes exactly as on the wire (the gains, little-endian
+                  float32 as CAN Simple), L = 0..255
+    3+L     8     freshness value, uint64: epoch << 32 | counter (freshness.py), all 64 bits,
                   even when the frame carries only its low bits
 
-Bytes 0-2 are the data id. The length byte makes the encoding injective: no two (message, node,
-payload, freshness) give the same input, whatever the payload's length. For 8-byte gains the
-input is 20 bytes, two AES blocks.
+Bytes 0-2 are the data id. With the data id and the freshness value of fixed sizes at either end,
+the input's length gives the payload's: no two (message, node, payload, freshness) make the same
+input, and CMAC is sound for inputs of any length. For 8-byte gains the input is 19 bytes, two
+AES blocks.
 
 The tag is the CMAC's first N bits (SP 800-38B section 6.2: the most significant bits), N a
 multiple of 8 from 40 to 128: 64 on CAN FD, 40 on classic CAN (TAG_BITS_FD, TAG_BITS_CLASSIC).
@@ -44,7 +44,7 @@ MAX_TAG_BITS = 128
 MAX_PAYLOAD = 255
 FRESHNESS_MAX = (1 << 64) - 1
 
-_HEADER = struct.Struct(">HBB")       # message, node, payload length
+_DATA_ID = struct.Struct(">HB")       # message, node
 _FRESHNESS = struct.Struct(">Q")
 
 
@@ -58,7 +58,7 @@ def mac_input(message: int, node: int, payload: bytes, freshness: int) -> bytes:
         raise ValueError(f"payload of {len(payload)} bytes: at most {MAX_PAYLOAD}")
     if not 0 <= freshness <= FRESHNESS_MAX:
         raise ValueError(f"freshness value {freshness}: not a 64-bit unsigned integer")
-    return _HEADER.pack(message, node, len(payload)) + bytes(payload) + _FRESHNESS.pack(freshness)
+    return _DATA_ID.pack(message, node) + bytes(payload) + _FRESHNESS.pack(freshness)
 
 
 def check_tag_bits(bits: int) -> int:
