@@ -74,7 +74,8 @@ def test_mac_input_layout():
     assert data == bytes([0x00, 0x1B, 0x03]) + GAINS + bytes([0, 0, 0, 7, 0, 0, 1, 2])
     assert len(data) == 19
     assert mac_input(0xFFFF, 255, b"", (1 << 64) - 1) == b"\xff" * 11
-    for bad in (dict(message=0x10000), dict(node=256), dict(payload=bytes(256)), dict(freshness=1 << 64),
+    assert len(mac_input(1, 2, bytes(300), 3)) == 311                          # any payload length
+    for bad in (dict(message=0x10000), dict(message=-1), dict(node=256), dict(freshness=1 << 64),
                 dict(freshness=-1)):
         args = dict(message=SET_VEL_GAINS, node=0, payload=GAINS, freshness=1) | bad
         with pytest.raises(ValueError):
@@ -122,8 +123,12 @@ def test_verify():
     assert not auth.verify(SET_VEL_GAINS, GAINS, fv, tag[:4])                 # a short tag
     assert not auth.verify(SET_VEL_GAINS, GAINS, fv, tag + b"\x00")           # a long one
     assert not auth.verify(SET_VEL_GAINS, GAINS, fv, b"")
-    assert not auth.verify(SET_VEL_GAINS, bytes(300), fv, tag)                # cannot be encoded: False
-    assert not auth.verify(SET_VEL_GAINS, GAINS, 1 << 64, tag)
+    assert not auth.verify(SET_VEL_GAINS, GAINS, 1 << 64, tag)                # cannot be encoded: False
+    assert not auth.verify(SET_VEL_GAINS, GAINS, -1, tag)
+    assert not auth.verify(0x10000, GAINS, fv, tag)
+    assert not auth.verify(SET_VEL_GAINS, "not bytes", fv, tag)
+    with pytest.raises(ValueError):
+        auth.tag(SET_VEL_GAINS, GAINS, 1 << 64)
     other_node = rfc_authenticator(TAG_BITS_CLASSIC, node=1)                  # same bytes, another node
     assert not other_node.verify(SET_VEL_GAINS, GAINS, fv, tag)
     other_key = Authenticator(Key(bytes(16), 0, "host_to_drive"), TAG_BITS_CLASSIC)

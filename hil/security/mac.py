@@ -9,7 +9,7 @@ AUTOSAR SecOC lays out its data id and freshness value):
     2       1     node id (0..63), the node whose key it is: the drive addressed
                   (host_to_drive) or the drive that sends (drive_to_host)
     3       L     payload: the frame's data bytes exactly as on the wire (the gains, little-endian
-                  float32 as CAN Simple), L = 0..255
+                  float32 as CAN Simple), any length L
     3+L     8     freshness value, uint64: epoch << 32 | counter (freshness.py), all 64 bits,
                   even when the frame carries only its low bits
 
@@ -41,7 +41,6 @@ TAG_BITS_FD = 64
 TAG_BITS_CLASSIC = 40
 MIN_TAG_BITS = 40
 MAX_TAG_BITS = 128
-MAX_PAYLOAD = 255
 FRESHNESS_MAX = (1 << 64) - 1
 
 _DATA_ID = struct.Struct(">HB")       # message, node
@@ -54,8 +53,6 @@ def mac_input(message: int, node: int, payload: bytes, freshness: int) -> bytes:
         raise ValueError(f"message id {message}: not in 0..0xFFFF")
     if not 0 <= node <= 0xFF:
         raise ValueError(f"node id {node}: not in 0..255")
-    if len(payload) > MAX_PAYLOAD:
-        raise ValueError(f"payload of {len(payload)} bytes: at most {MAX_PAYLOAD}")
     if not 0 <= freshness <= FRESHNESS_MAX:
         raise ValueError(f"freshness value {freshness}: not a 64-bit unsigned integer")
     return _DATA_ID.pack(message, node) + bytes(payload) + _FRESHNESS.pack(freshness)
@@ -110,16 +107,23 @@ class Authenticator:
         return c.finalize()
 
     def tag(self, message: int, payload: bytes, freshness: int) -> bytes:
-        """The truncated tag of one frame (tag_bits / 8 bytes)."""
-        return self.cmac(mac_input(message, self.node, payload, freshness))[:self._tag_bytes]
+        """The truncated tag of one frame (tag_bits / 8 bytes). The input is mac_input's, built
+        here with struct's own range checks (the hot path: half the cost of mac_input)."""
+        try:
+            data = _DATA_ID.pack(message, self.node) + payload + _FRESHNESS.pack(freshness)
+        except struct.error:
+            raise ValueError(f"message id {message!r} or freshness value {freshness!r} out of range") from None
+        c = self._template.copy()
+        c.update(data)
+        return c.finalize()[:self._tag_bytes]
 
     def verify(self, message: int, payload: bytes, freshness: int, tag: bytes) -> bool:
         """Whether `tag` is this frame's tag, compared in constant time. A tag of the wrong length
-        is False, as is an input that cannot be encoded (a payload too long, a freshness value out
-        of range)."""
+        is False, as is an input that cannot be encoded (a message id or freshness value out of
+        range, a payload that is not bytes)."""
         try:
             expected = self.tag(message, payload, freshness)
-        except ValueError:
+        except (ValueError, TypeError):
             return False
         return hmac.compare_digest(expected, bytes(tag))
 
