@@ -23,6 +23,7 @@ refused by every drive that kept its state, and can be replayed to one that did 
 from __future__ import annotations
 
 import argparse
+import stat
 import sys
 
 from hil.commands.common import emit
@@ -57,12 +58,13 @@ def run(args: argparse.Namespace) -> int:
     master = read_master_secret(args.master_secret_file) if args.master_secret_file else None
     ring = new_ring(nodes, master)
     path = write_key_file(args.out, ring, overwrite=args.force)
+    mode = f"{stat.S_IMODE(path.stat().st_mode):04o}"
     fingerprints = {d: {str(n): ring.get(n, d).fingerprint for n in nodes} for d in DIRECTIONS}
-    out = {"path": str(path), "mode": "0600", "nodes": nodes, "directions": list(DIRECTIONS),
+    out = {"path": str(path), "mode": mode, "nodes": nodes, "directions": list(DIRECTIONS),
            "keys": len(ring), "derivation": ring.derivation, "fingerprints": fingerprints}
     emit(out, args.json, [
         f"{path}: {len(ring)} keys ({ring.derivation}), nodes {args.nodes}, "
-        f"{' and '.join(DIRECTIONS)}, mode 0600",
+        f"{' and '.join(DIRECTIONS)}, mode {mode}",
         *(f"  node {n}: " + "  ".join(f"{d} {fingerprints[d][str(n)]}" for d in DIRECTIONS) for n in nodes),
     ])
     return 0
