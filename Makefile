@@ -48,7 +48,7 @@ test: $(STAMP)
 	  echo "make test: socketcan tests inside the vcan VM ($(VCAN_VM))"; \
 	  XDG_CACHE_HOME=$(CURDIR)/.vm-cache NUMBA_CPU_NAME=generic $(BIN)/hil bench --config configs/bench/lockstep-virtual.yaml --spawn-drive \
 	    --set scenario.duration_s=0.05 --set bus.channel=numba-warmup > /dev/null && \
-	  XDG_CACHE_HOME=$(CURDIR)/.vm-cache NUMBA_CPU_NAME=generic $(VCAN_VM) $(SOCKETCAN_TESTS); rc=$$?; \
+	  VCANVM_TIMEOUT=$${VCANVM_TIMEOUT:-1800} XDG_CACHE_HOME=$(CURDIR)/.vm-cache NUMBA_CPU_NAME=generic $(VCAN_VM) $(SOCKETCAN_TESTS); rc=$$?; \
 	else \
 	  echo "make test: SKIPPED the socketcan tests: no vcan0 here and no ../shared/tools/vcan-vm/run-in-vcan-vm.sh beside the repo"; \
 	  rc=0; \

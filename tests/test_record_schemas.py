@@ -122,3 +122,26 @@ def test_a_record_in_the_format_before_strict_schemas_still_replays(tmp_path):
     assert isinstance(log.first("/config"), dict)
     assert isinstance(log.topic("/tuner/cycles")[0]["state_before"]["rng"], int)
     assert replay(log) == {"cycles": 100, "mismatches": 0, "first_mismatch": None}
+
+
+def test_log_channel_says_why_each_decision_and_what_went_wrong(tmp_path):
+    """/log (foxglove.Log): a line per tuner decision, a line per fault injected, and the
+    project's log records with their levels (here the host keeping its gains on windows that
+    frames lost made incomplete)."""
+    path = tmp_path / "bench.mcap"
+    assert main(["bench", "--config", str(ROOT / "configs/bench/lockstep-virtual.yaml"), "--spawn-drive",
+                 "--set", "scenario.duration_s=0.2", "--set", "faults.drive_to_host.drop_rate=0.02",
+                 "--set", "faults.seed=3", "--record", str(path), "--json"]) == 0
+    counts = assert_strict_record(path)
+    lines = read_log(path).topic("/log")
+    decisions = [x for x in lines if x["name"] == "hil.tuner"]
+    assert len(decisions) == counts["/tuner/cycles"] > 0
+    assert all(x["level"] == LOG_LEVELS["debug"] for x in decisions)
+    assert all(("gains kept" in x["message"]) or ("->" in x["message"]) for x in decisions)
+    assert any("predicted" in x["message"] and "rad^2 s" in x["message"] for x in decisions)
+    faults = [x for x in lines if x["name"] == "hil.bus.faults"]
+    assert len(faults) == counts["/faults"] > 0 and all("fault injected: dropped" in x["message"] for x in faults)
+    incomplete = [x for x in lines if x["name"] == "hil.host" and "incomplete" in x["message"]]
+    assert incomplete and all(x["level"] == LOG_LEVELS["warning"] and x["file"] == "axis.py" for x in incomplete)
+    stamps = [x["timestamp"]["sec"] + x["timestamp"]["nsec"] / 1e9 for x in lines]
+    assert max(stamps) - min(stamps) < 600   # wall-clock stamps of this run

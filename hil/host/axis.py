@@ -348,7 +348,11 @@ class Host:
         if ack[0] != P.ACK_APPLIED:
             c["refused"] += 1
             return
-        c["late"] += ack[1] - end > self.latency_steps
+        late = ack[1] - end > self.latency_steps
+        c["late"] += late
+        if late and ack[1] - end <= self.period_steps:
+            log.info("late effect: gains %d for the window at sample %d took effect at %d (%d samples after it, "
+                     "%d modelled)", seq, end, ack[1], ack[1] - end, self.latency_steps)
         if ack[1] - end > self.period_steps:
             c["misses"] += 1
             log.info("deadline miss: gains %d for the window at sample %d took effect at %d", seq, end, ack[1])

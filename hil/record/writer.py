@@ -29,6 +29,7 @@ from pathlib import Path
 
 import can
 
+from hil.record.events import LogBridge, cycle_line, fault_line, log_message
 from hil.record.schemas import SUMMARY_SCALARS, THETA_FIELDS, array_bytes
 from hil.record.sink import FLAG_ERROR, FLAG_EXTENDED, FLAG_FD, FLAG_REMOTE, Sink, encode_batch
 
@@ -52,6 +53,7 @@ class Recorder:
         f = open(self.path, "wb")  # noqa: SIM115 - handed to the sink, which closes it
         self._pending: list[tuple] = []
         self._lock = threading.Lock()
+        self._bridge = LogBridge(self)   # the project's log lines to /log while the record is open
         self._oldest = 0.0          # time.monotonic() of the oldest item waiting
         self._failed = False
         self.bytes_written = 0
@@ -71,6 +73,7 @@ class Recorder:
                 pass    # a smaller pipe only means the first hand-overs may wait for the writer
         else:
             self._sink = Sink(f, node_id, chunk_size, bus_channel)
+        self._bridge.attach()
 
     def frame(self, direction: str, m: can.Message, name: str | None = None, signals: dict | None = None) -> None:
         """Queue a frame exactly as on the bus (direction "tx" or "rx"), with its decoded signals
@@ -125,6 +128,7 @@ class Recorder:
         """
         obj = cycle_record(cycle, window_seq=getattr(window, "seq", None), gains_seq=gains_seq, dt=dt,
                            node=self.node_id if node is None else node)
+        self.log("debug", cycle_line(obj), "hil.tuner")
         states, shape = array_bytes(window.states)
         self._queue(("cycle", time.time_ns(), obj, states, shape, array_bytes(window.u)[0]))
         self.flush()
@@ -147,6 +151,13 @@ class Recorder:
     def fault(self, event: dict) -> None:
         """A fault the fault layer injected (hil.bus.faults event: t, direction, kind, id, data)."""
         self._json("/faults", event)
+        self.log("info", fault_line(event), "hil.bus.faults")
+
+    def log(self, level: str, message: str, name: str, t_ns: int | None = None, file: str | None = None,
+            line: int | None = None) -> None:
+        """One /log line (foxglove.Log); level debug, info, warning, error or fatal."""
+        obj, t = log_message(level, message, name, t_ns, file, line)
+        self._queue(("json", "/log", obj, t))
 
     def trace(self, t0: float, columns: list[str], rows) -> None:
         """Rows (n, len(columns)) of the emulator's truth from t0 (s); t0 = -1: the overview."""
@@ -174,6 +185,7 @@ class Recorder:
         """Write everything queued, the summary section and the footer; wait for the writer."""
         if self.closed:
             return
+        self._bridge.detach()
         if self._sink is not None:
             self.flush()
             self._sink.finish()
