@@ -45,6 +45,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--drive-log", metavar="FILE",
                    help="where a spawned firmware-sim process logs (default: a temp file, kept only if the run fails)")
     p.add_argument("--record", metavar="LOG.mcap", help="write the run's MCAP record (frames, cycles, config, summary)")
+    p.add_argument("--live", nargs="?", const="127.0.0.1:8765", metavar="[HOST:]PORT",
+                   help="serve the record's channels live over the Foxglove WebSocket protocol (default "
+                        "127.0.0.1:8765; Foxglove: Open connection > Foxglove WebSocket > ws://127.0.0.1:8765); "
+                        "with --record or without")
+    p.add_argument("--live-wait", type=float, default=0.0, metavar="S",
+                   help="with --live: wait up to S s for a client to subscribe before the run starts "
+                        "(a lockstep run is over in seconds)")
     p.add_argument("--truth-hz", type=float, default=1000.0, metavar="HZ",
                    help="with --record and a drive in this process (--spawn-drive on the virtual bus): "
                         "/plant/truth's rate (default 1000; a spawned process's truth is in --drive-record)")
@@ -61,6 +68,10 @@ def run(args: argparse.Namespace) -> int:
 
     sets = list(args.sets)
     bench = load_bench(args.config, sets, seed=args.seed, nodes=parse_nodes(args.nodes))
+    if args.live is not None:
+        from hil.record.live import parse_address
+
+        parse_address(args.live)   # a bad address: its error before anything starts
     if not args.truth_hz > 0:
         raise ValueError(f"--truth-hz must be > 0, got {args.truth_hz}")
     if args.drive_record and not args.spawn_drive:
@@ -68,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         out = run_bench(bench, args.config, sets, spawn=args.spawn_drive, drive_log=args.drive_log,
                         record=args.record, seed=args.seed, drive_record=args.drive_record,
-                        truth_every_s=1.0 / args.truth_hz)
+                        truth_every_s=1.0 / args.truth_hz, live=args.live, live_wait_s=args.live_wait)
     except DriveLost as e:
         print(f"hil bench: {e}", file=sys.stderr)
         return 1

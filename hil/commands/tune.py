@@ -41,6 +41,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--record", metavar="LOG.mcap", help="write the MCAP record (frames, cycles, config, summary)")
     p.add_argument("--record-split-s", type=float, metavar="S",
                    help="with --record: a new file every S seconds (LOG-001.mcap, ...), each whole on its own")
+    p.add_argument("--live", nargs="?", const="127.0.0.1:8765", metavar="[HOST:]PORT",
+                   help="serve the record's channels live over the Foxglove WebSocket protocol (default "
+                        "127.0.0.1:8765), with --record or without (not with --record-split-s)")
     p.add_argument("--extension-timeout", type=float, metavar="S",
                    help="seconds to wait for the first capture window (default: 3 tuning periods + 0.5 s)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -60,6 +63,13 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--drive-timeout must be >= 0, got {args.drive_timeout}")
     if args.record_split_s is not None and not args.record:
         raise ValueError("--record-split-s needs --record")
+    if args.live is not None:
+        from hil.record.live import parse_address
+
+        parse_address(args.live)
+        if args.record_split_s is not None:
+            raise ValueError("--live serves one run's channels: use it with --record (one file) or alone, "
+                             "not with --record-split-s")
     recorder = _recorder(args, bench)   # (its writer process starts before the host's SCHED_FIFO, not under it)
     rtsched.apply(bench.get("realtime", {}).get("host"), "host", "hil tune")   # affinity, SCHED_FIFO, mlockall
     stop = threading.Event()
@@ -88,7 +98,10 @@ def run(args: argparse.Namespace) -> int:
         out = host.summary()
         out["stopped_by"] = stopped_by[0] if stopped_by else "drive finished"
         if recorder is not None:
-            out["log"] = getattr(recorder, "files", [args.record])
+            if args.record:
+                out["log"] = getattr(recorder, "files", [args.record])
+            if getattr(recorder, "live_address", None):
+                out["live"] = "ws://{}:{}".format(*recorder.live_address)
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
@@ -114,14 +127,21 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _recorder(args: argparse.Namespace, bench: dict):
-    """The tune's record (None without --record): one file, or a new one every --record-split-s."""
-    if not args.record:
+    """The tune's record (None without --record or --live): one file, or a new one every
+    --record-split-s; with --live, served live too (or only)."""
+    if not args.record and args.live is None:
         return None
+    from hil.record.live import announce
     from hil.record.split import SplitRecorder
     from hil.record.writer import Recorder
 
     kw = {"node_id": bench["node_id"] if len(bench["axes"]) == 1 else None,
           "bus_channel": str(bench["bus"].get("channel", ""))}
-    rec = SplitRecorder(args.record, args.record_split_s, **kw) if args.record_split_s else Recorder(args.record, **kw)
+    if args.record_split_s:
+        rec = SplitRecorder(args.record, args.record_split_s, **kw)
+    else:
+        rec = Recorder(args.record, live=args.live, **kw)
+        if rec.live_address:
+            announce(*rec.live_address)
     rec.config(bench)
     return rec

@@ -1,8 +1,9 @@
 """The recorder's writing half: queued items in, MCAP records out (JSON, zstd chunks, index).
 
 Runs inside the run's process (writer.Recorder with background=False) or as its own process,
-`python -m hil.record.sink FD NODE CHUNK CHANNEL`, reading length-prefixed pickled batches on
-stdin. It imports no numpy and, unless it must decode frames itself, no cantools, so it starts
+`python -m hil.record.sink FD|- NODE CHUNK CHANNEL [LIVE]`, reading length-prefixed pickled
+batches on stdin; with LIVE (HOST:PORT) it also serves the live view (hil.record.live). It
+imports no numpy and, unless it must decode frames itself, no cantools, so it starts
 in a few tens of ms beside a run. Items (plain values, built by writer.Recorder):
   ("frame", direction, id, data, flags, dlc, channel, name, signals, bus time s)
   ("cycle", time ns, record, states bytes, states shape, u bytes)
@@ -65,26 +66,39 @@ def strict_json(obj) -> bytes:
 
 
 class Sink:
-    """Writes items to an open binary file as one MCAP record."""
+    """Writes items to an open binary file as one MCAP record (f None: no file), and publishes
+    them to the live view's subscribed clients (live: a hil.record.live.LiveServer, or None)."""
 
-    def __init__(self, f, node_id: int | None, chunk_size: int, bus_channel: str):
+    def __init__(self, f, node_id: int | None, chunk_size: int, bus_channel: str, live=None):
         self._f = f
-        self._w = FastWriter(f, chunk_size=chunk_size, max_age_s=CHUNK_MAX_AGE_S)
-        self._w.start(profile="", library="hil-bench")
+        self._live = live
+        self._w = None
         self._ch = {}
-        for topic, schema in CHANNELS.items():
-            sid = self._w.register_schema(name=schema["title"], encoding="jsonschema",
-                                          data=json.dumps(schema).encode())
-            self._ch[topic] = self._w.register_channel(topic=topic, message_encoding="json", schema_id=sid)
+        if f is not None:
+            self._w = FastWriter(f, chunk_size=chunk_size, max_age_s=CHUNK_MAX_AGE_S)
+            self._w.start(profile="", library="hil-bench")
+            for topic, schema in CHANNELS.items():
+                sid = self._w.register_schema(name=schema["title"], encoding="jsonschema",
+                                              data=json.dumps(schema).encode())
+                self._ch[topic] = self._w.register_channel(topic=topic, message_encoding="json", schema_id=sid)
         self._node_id = node_id
         self._codec = None
         self._counters = {"tx": 0, "rx": 0}
         self._seq = 0
         self.bus_channel = bus_channel
 
+    def wants(self, topic: str) -> bool:
+        """Whether a message on topic goes anywhere: the file, or a live client subscribed to it."""
+        return self._w is not None or (self._live is not None and self._live.wants(topic))
+
     def _put(self, topic: str, obj: dict | bytes, t_ns: int) -> None:
+        if not self.wants(topic):
+            return
         data = obj if isinstance(obj, bytes) else strict_json(obj)
-        self._w.add_message(self._ch[topic], log_time=t_ns, data=data, publish_time=t_ns, sequence=self._seq)
+        if self._w is not None:
+            self._w.add_message(self._ch[topic], log_time=t_ns, data=data, publish_time=t_ns, sequence=self._seq)
+        if self._live is not None and self._live.wants(topic):
+            self._live.publish(topic, data, t_ns)
         self._seq += 1
 
     def handle(self, item: tuple) -> None:
@@ -102,12 +116,15 @@ class Sink:
             _k, start_ns, node, rows, shape = item
             self._truth(start_ns, node, rows, shape)
         elif kind == "metadata":
-            self._w.add_metadata(item[1], item[2])
+            if self._w is not None:
+                self._w.add_metadata(item[1], item[2])
         else:   # ("json", topic, obj, t_ns)
             self._put(item[1], item[2], item[3])
 
     def _truth(self, start_ns: int, node: int | None, rows: bytes, shape) -> None:
         """One /plant/truth message per row (TRUTH_FIELDS), at the run's start plus its t."""
+        if not self.wants("/plant/truth"):
+            return
         n, m = shape
         values = struct.unpack(f"<{n * m}d", rows)
         head = "" if node is None else f'"node":{node},'
@@ -121,9 +138,12 @@ class Sink:
 
     def _frame(self, direction, arbitration_id, data, flags, dlc, channel, name, signals, ts) -> None:
         t_ns = int(ts * 1e9)
-        self._put("/can/frames", frame_json(direction, arbitration_id, data, flags, dlc, self._counters[direction],
-                                            str(self.bus_channel or channel or ""), ts), t_ns)
+        if self.wants("/can/frames"):
+            self._put("/can/frames", frame_json(direction, arbitration_id, data, flags, dlc, self._counters[direction],
+                                                str(self.bus_channel or channel or ""), ts), t_ns)
         self._counters[direction] += 1
+        if not self.wants("/can/signals"):
+            return
         if name is None and self._node_id is not None:
             name, signals = self._decode(arbitration_id, data, flags, dlc, channel, ts)
         if name is not None and "remote" not in signals:
@@ -151,8 +171,11 @@ class Sink:
         return (f.name, f.signals) if f is not None else (None, None)
 
     def finish(self) -> None:
-        self._w.finish()
-        self._f.close()
+        if self._w is not None:
+            self._w.finish()
+            self._f.close()
+        if self._live is not None:
+            self._live.stop()
 
     def abandon(self) -> None:
         """The run's process is gone: keep what arrived and close the file whole (summary section,
@@ -162,7 +185,7 @@ class Sink:
 
     def tick(self, max_age_s: float) -> None:
         """Write the open chunk if it is max_age_s old: a quiet run loses little more on a crash."""
-        if self._w.chunk_age_s() >= max_age_s:
+        if self._w is not None and self._w.chunk_age_s() >= max_age_s:
             self._w.flush_chunk()
 
 
@@ -177,13 +200,24 @@ def _read_exact(f, n: int) -> bytes | None:
     return bytes(buf)
 
 
-def serve(fd: int, node_id: int | None, chunk_size: int, bus_channel: str) -> int:
+def serve(fd: int | None, node_id: int | None, chunk_size: int, bus_channel: str, live: str | None = None) -> int:
     """Batches from stdin until an empty batch (finish) or end of input (the run died: the file is
     closed whole all the same, exit 3). Between batches, the open chunk is written once it is
-    CHUNK_MAX_AGE_S old."""
+    CHUNK_MAX_AGE_S old. live: "HOST:PORT" of a live view to serve too; its outcome is the first
+    line on stdout ("live HOST PORT", or "error WHY" and exit 1)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)   # the run's process decides when to stop
     signal.signal(signal.SIGTERM, signal.SIG_IGN)  # (a group's SIGTERM: the run's process closes us)
-    sink = Sink(os.fdopen(fd, "wb"), node_id, chunk_size, bus_channel)
+    server = None
+    if live:
+        from hil.record.live import LiveServer, parse_address
+
+        try:
+            server = LiveServer(*parse_address(live), CHANNELS)
+        except Exception as e:   # (the port taken, an address not of this machine)
+            print(f"error {e}", flush=True)
+            return 1
+        print(f"live {server.host} {server.port}", flush=True)
+    sink = Sink(None if fd is None else os.fdopen(fd, "wb"), node_id, chunk_size, bus_channel, live=server)
     inp = os.fdopen(sys.stdin.fileno(), "rb", buffering=0)   # unbuffered: select() sees all that waits
     while True:
         while not select.select([inp], [], [], CHUNK_MAX_AGE_S / 2)[0]:
@@ -208,5 +242,6 @@ def encode_batch(batch: list) -> bytes:
 
 if __name__ == "__main__":
     fd, node, chunk, channel = sys.argv[1:5]
-    rc = serve(int(fd), None if node == "-" else int(node), int(chunk), channel)
+    rc = serve(None if fd == "-" else int(fd), None if node == "-" else int(node), int(chunk), channel,
+               sys.argv[5] if len(sys.argv) > 5 else None)
     os._exit(rc)   # the file is closed: skip the interpreter's teardown, the run is waiting on us

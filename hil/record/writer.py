@@ -42,15 +42,21 @@ log = logging.getLogger("hil.record")
 
 class Recorder:
     """The MCAP record of one run. Frames are decoded with the DBC when they belong to `node_id`
-    and the caller has not decoded them. background: write in a writer process (default)."""
+    and the caller has not decoded them. background: write in a writer process (default). live:
+    "[HOST:]PORT" of a live view (hil.record.live) that the writer process serves too; path None:
+    the live view alone, no file."""
 
-    def __init__(self, path: str | Path, node_id: int | None = None, chunk_size: int = CHUNK_BYTES,
-                 bus_channel: str = "", background: bool = True):
-        self.path = Path(path)
+    def __init__(self, path: str | Path | None, node_id: int | None = None, chunk_size: int = CHUNK_BYTES,
+                 bus_channel: str = "", background: bool = True, live: str | None = None):
+        if path is None and live is None:
+            raise ValueError("a Recorder needs a path, a live view, or both")
+        self.path = None if path is None else Path(path)
         self.node_id = node_id
         self.run_start_ns = time.time_ns()   # the run's start on the wall clock: /plant/truth's t = 0
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        f = open(self.path, "wb")  # noqa: SIM115 - handed to the sink, which closes it
+        f = None
+        if self.path is not None:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            f = open(self.path, "wb")  # noqa: SIM115 - handed to the sink, which closes it
         self._pending: list[tuple] = []
         self._lock = threading.Lock()
         self._bridge = LogBridge(self)   # the project's log lines to /log while the record is open
@@ -58,22 +64,46 @@ class Recorder:
         self._failed = False
         self.bytes_written = 0
         self.closed = False
+        self.live_address: tuple[str, int] | None = None
         self._proc = self._sink = None
-        if background:
-            cmd = [sys.executable, "-m", "hil.record.sink", str(f.fileno()),
-                   "-" if node_id is None else str(node_id), str(chunk_size), bus_channel]
-            # stdout: never written; its end of file tells finish() the writer is done, at once
-            # (Popen.wait with a timeout polls with growing sleeps)
+        if background or live:
+            cmd = [sys.executable, "-m", "hil.record.sink", "-" if f is None else str(f.fileno()),
+                   "-" if node_id is None else str(node_id), str(chunk_size), bus_channel, *([live] if live else [])]
+            # stdout: the live view's address first (with live), then nothing; its end of file
+            # tells finish() the writer is done, at once (Popen.wait with a timeout polls)
             self._proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                          pass_fds=(f.fileno(),))
-            f.close()   # the writer holds its own descriptor
+                                          pass_fds=() if f is None else (f.fileno(),))
+            if f is not None:
+                f.close()   # the writer holds its own descriptor
             try:
                 fcntl.fcntl(self._proc.stdin.fileno(), 1031, PIPE_BYTES)   # F_SETPIPE_SZ
             except OSError:
                 pass    # a smaller pipe only means the first hand-overs may wait for the writer
+            if live:
+                self.live_address = self._live_started(live)
         else:
             self._sink = Sink(f, node_id, chunk_size, bus_channel)
         self._bridge.attach()
+
+    def _live_started(self, live: str, timeout_s: float = 60.0) -> tuple[str, int]:
+        """(host, port) the writer process's live view listens on; ValueError naming why it did not start."""
+        ready = select.select([self._proc.stdout], [], [], timeout_s)[0]
+        line = self._proc.stdout.readline().decode().strip() if ready else ""
+        if not line.startswith("live "):
+            self._proc.kill()
+            self._proc.wait()
+            why = line.removeprefix("error ") or "no answer"
+            raise ValueError(f"--live {live}: the live view did not start: {why}")
+        _k, host, port = line.split()
+        return host, int(port)
+
+    def wait_for_client(self, timeout_s: float) -> bool:
+        """Wait until a live client subscribes to a channel (at most timeout_s s): whether one did."""
+        if self._proc is None or self.live_address is None:
+            return False
+        if not select.select([self._proc.stdout], [], [], timeout_s)[0]:
+            return False
+        return self._proc.stdout.readline().startswith(b"subscribed ")
 
     def frame(self, direction: str, m: can.Message, name: str | None = None, signals: dict | None = None) -> None:
         """Queue a frame exactly as on the bus (direction "tx" or "rx"), with its decoded signals
@@ -204,7 +234,7 @@ class Recorder:
             if rc != 0:
                 log.error("recorder: the writer process exited with %s; %s may lack its footer", rc, self.path)
         self.closed = True
-        self.bytes_written = self.path.stat().st_size
+        self.bytes_written = self.path.stat().st_size if self.path is not None else 0
 
 
 def cycle_record(cycle, window_seq: int | None = None, gains_seq: int | None = None, dt: float | None = None,

@@ -6,6 +6,7 @@ python-can's in-process virtual bus); everything below it (hil.host) never impor
 
 from __future__ import annotations
 
+import logging
 import tempfile
 from pathlib import Path
 
@@ -13,6 +14,8 @@ from hil.host import rtsched
 from hil.host.axes import Hosts
 from hil.host.drive_process import axis_drive_figures, drive_figures, open_bus, reap, spawn_drive_process
 from hil.host.link import DriveLost
+
+log = logging.getLogger("hil.host")
 
 
 def spawn_drive(bench: dict, config_path: str, sets: list[str], log_path: Path | None, seed: int | None = None,
@@ -30,11 +33,13 @@ def spawn_drive(bench: dict, config_path: str, sets: list[str], log_path: Path |
 
 def run_bench(bench: dict, config_path: str, sets: list[str], *, spawn: bool = False, drive_log: str | None = None,
               record: str | None = None, seed: int | None = None, drive_record: str | None = None,
-              truth_every_s: float = 1e-3) -> dict:
+              truth_every_s: float = 1e-3, live: str | None = None, live_wait_s: float = 0.0) -> dict:
     """Run the scenario of `bench` against its drive(s): Hosts' summary, with the spawned drive's
     figures (`drive`, and `ise_after_startup`), `config`, `log` when recording, `drive_log`;
     drive_record: the spawned drive's own record (firmware_sim.record); truth_every_s: with record
-    and the drive in this process, /plant/truth's spacing (s).
+    and the drive in this process, /plant/truth's spacing (s); live: "[HOST:]PORT" of a live view
+    of the same channels (hil.record.live), with or without record; live_wait_s: wait that long
+    for a live client to subscribe before the run starts.
     Raises DriveLost (its message names the drive's log)."""
     drive = drive_out = None
     drive_process = spawn and bench["bus"]["interface"] != "virtual"   # else a thread logging here
@@ -44,7 +49,8 @@ def run_bench(bench: dict, config_path: str, sets: list[str], *, spawn: bool = F
     elif drive_process:
         log_path = Path(tempfile.mkstemp(prefix="firmware-sim-", suffix=".log")[1])
     recorder = None
-    if record:
+    if record or live:
+        from hil.record.live import announce
         from hil.record.writer import Recorder
 
         # where the spare CPU is: in lockstep with the drive in another process the host idles
@@ -56,7 +62,11 @@ def run_bench(bench: dict, config_path: str, sets: list[str], *, spawn: bool = F
         one = len(bench["axes"]) == 1   # (several axes: the host hands every frame over decoded)
         recorder = Recorder(record, node_id=bench["node_id"] if one else None,
                             bus_channel=str(bench["bus"].get("channel", "")),
-                            background=in_process_drive or bench["time_mode"] == "realtime")
+                            background=in_process_drive or bench["time_mode"] == "realtime", live=live)
+        if recorder.live_address:
+            announce(*recorder.live_address)
+            if live_wait_s > 0 and not recorder.wait_for_client(live_wait_s):
+                log.warning("no live client subscribed within %s s: the run starts all the same", live_wait_s)
         recorder.config(bench)
     bus = open_bus(bench, host=True)
     try:
@@ -82,7 +92,10 @@ def run_bench(bench: dict, config_path: str, sets: list[str], *, spawn: bool = F
             add_ise_after_startup(out, drive_summary, drive_out)
         if recorder is not None and not recorder.closed:
             if "out" in locals():
-                out["log"] = record
+                if record:
+                    out["log"] = record
+                if recorder.live_address:
+                    out["live"] = "ws://{}:{}".format(*recorder.live_address)
                 recorder.summary(out)
             recorder.finish()
     if drive_summary:
