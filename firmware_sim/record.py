@@ -97,10 +97,10 @@ _W, _REF, _IA, _IB, _U = (1 + TRACE_COLUMNS.index(c) for c in ("w_true", "ref", 
 
 
 def truth_rows(rows: np.ndarray, gains: np.ndarray) -> np.ndarray:
-    """/plant/truth rows (hil.record.schemas.TRUTH_FIELDS: t, w, ref, ia, ib, u, kp, ki) of trace
-    rows [t, *TRACE_COLUMNS] and the gains (n, 2) in force at each: the true speed, the measured
-    currents (the plant keeps no others)."""
-    return np.column_stack([rows[:, [0, _W, _REF, _IA, _IB, _U]], gains])
+    """/plant/truth rows (hil.record.schemas.TRUTH_FIELDS: t, w, ref, err, ia, ib, u, kp, ki) of
+    trace rows [t, *TRACE_COLUMNS] and the gains (n, 2) in force at each: the true speed, the
+    measured currents (the plant keeps no others)."""
+    return np.column_stack([rows[:, [0, _W, _REF]], rows[:, _REF] - rows[:, _W], rows[:, [_IA, _IB, _U]], gains])
 
 
 def attach_truth(record, drive, every_s: float) -> None:

@@ -285,7 +285,8 @@ class Host:
         self._done(w.seq, keep)
         if self.recorder is not None:   # after the answer: the drive simulates on while we write
             if not keep:
-                self.recorder.cycle(w, c, seq, dt=self.dt, node=self.link.codec.node)
+                self.recorder.cycle(w, c, seq, dt=self.dt, node=self.link.codec.node,
+                                    allowance_s=self.link_cfg["host_allowance_s"])
             self.recorder.flush()
 
     def _send_gains(self, seq: int, window_seq: int, gains) -> None:

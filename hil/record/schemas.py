@@ -109,6 +109,7 @@ TUNER_CYCLE = {
         "kp_before": {"type": "number", "description": "gains in force at the tuning instant (V s/rad)"},
         "ki_before": {"type": "number", "description": "V/rad"},
         "cycle_us": {"type": "number", "description": "identification + prediction time (us)"},
+        "allowance_us": {"type": "number", "description": "the host's allowance for a cycle (us; bench runs)"},
         "kept": {"type": "boolean", "description": "the gains in force were kept (keep_margin)"},
         "transient": {"type": "boolean", "description": "the prediction ran over transient_horizon_s"},
         "theta_by_name": {"type": "object", "description": "identified Theta by name (BLDC or DC model)",
@@ -189,7 +190,7 @@ DRIVE_EVENT = {
                    "why": {"type": "string"}, "kp": {"type": "number"}, "ki": {"type": "number"}},
 }
 
-TRUTH_FIELDS = ("t", "w", "ref", "ia", "ib", "u", "kp", "ki")   # /plant/truth, in the writer's row order
+TRUTH_FIELDS = ("t", "w", "ref", "err", "ia", "ib", "u", "kp", "ki")   # /plant/truth, in the writer's row order
 PLANT_TRUTH = {
     "title": "hil.PlantTruth",
     "type": "object",
@@ -199,11 +200,24 @@ PLANT_TRUTH = {
                    "node": {"type": "integer", "description": "the axis (bench runs)"},
                    "w": {"type": "number", "description": "speed (rad/s)"},
                    "ref": {"type": "number", "description": "reference speed (rad/s)"},
+                   "err": {"type": "number", "description": "speed error ref - w (rad/s)"},
                    "ia": {"type": "number", "description": "A"}, "ib": {"type": "number", "description": "A"},
                    "u": {"type": "number", "description": "voltage command (V)"},
                    "kp": {"type": "number", "description": "gains in force (V s/rad)"},
                    "ki": {"type": "number", "description": "V/rad"}},
-    "required": ["t", "w", "ref", "u", "kp", "ki"],
+    "required": ["t", "w", "ref", "err", "u", "kp", "ki"],
+}
+
+BUS_LOAD = {
+    "title": "hil.BusLoad",
+    "type": "object",
+    "description": "the bus load the recorder saw over each window of bus time (hil.record.busload)",
+    "properties": {"t": {"type": "number", "description": "window start, bus time (s)"},
+                   "window_s": {"type": "number", "description": "s"},
+                   "load_pct": {"type": "number", "description": "busy share of the window, worst-case "
+                                "stuffing (%)"},
+                   "frames_tx": {"type": "integer"}, "frames_rx": {"type": "integer"}},
+    "required": ["t", "window_s", "load_pct", "frames_tx", "frames_rx"],
 }
 
 # foxglove.Log (foxglove/schemas, schemas/jsonschema/Log.json): Foxglove's Log panel reads it as is
@@ -237,5 +251,6 @@ CHANNELS = {
     "/drive/gains": DRIVE_GAINS,
     "/drive/events": DRIVE_EVENT,
     "/plant/truth": PLANT_TRUTH,
+    "/bus/load": BUS_LOAD,
     "/log": LOG,
 }

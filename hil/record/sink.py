@@ -24,6 +24,7 @@ import signal
 import struct
 import sys
 
+from hil.record.busload import BusLoad
 from hil.record.mcapfast import FastWriter
 from hil.record.schemas import CHANNELS, TRUTH_FIELDS, pack_bytes
 
@@ -82,6 +83,7 @@ class Sink:
                                               data=json.dumps(schema).encode())
                 self._ch[topic] = self._w.register_channel(topic=topic, message_encoding="json", schema_id=sid)
         self._node_id = node_id
+        self._load = BusLoad()
         self._codec = None
         self._counters = {"tx": 0, "rx": 0}
         self._seq = 0
@@ -119,6 +121,8 @@ class Sink:
             if self._w is not None:
                 self._w.add_metadata(item[1], item[2])
         else:   # ("json", topic, obj, t_ns)
+            if item[1] == "/config" and "json" in item[2]:
+                self._load.configure(json.loads(item[2]["json"]))   # (the bitrates, for /bus/load)
             self._put(item[1], item[2], item[3])
 
     def _truth(self, start_ns: int, node: int | None, rows: bytes, shape) -> None:
@@ -138,6 +142,9 @@ class Sink:
 
     def _frame(self, direction, arbitration_id, data, flags, dlc, channel, name, signals, ts) -> None:
         t_ns = int(ts * 1e9)
+        done = self._load.add(ts, len(data), bool(flags & FLAG_EXTENDED), bool(flags & FLAG_FD), direction)
+        if done is not None:
+            self._put("/bus/load", done, int(done["t"] * 1e9))
         if self.wants("/can/frames"):
             self._put("/can/frames", frame_json(direction, arbitration_id, data, flags, dlc, self._counters[direction],
                                                 str(self.bus_channel or channel or ""), ts), t_ns)
@@ -171,6 +178,9 @@ class Sink:
         return (f.name, f.signals) if f is not None else (None, None)
 
     def finish(self) -> None:
+        done = self._load.flush()
+        if done is not None:
+            self._put("/bus/load", done, int(done["t"] * 1e9))
         if self._w is not None:
             self._w.finish()
             self._f.close()

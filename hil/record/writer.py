@@ -149,15 +149,19 @@ class Recorder:
             self._failed = True
 
     def cycle(self, window, cycle, gains_seq: int | None = None, dt: float | None = None,
-              node: int | None = None) -> None:
+              node: int | None = None, allowance_s: float | None = None) -> None:
         """One tuner decision with everything needed to re-run it (hil replay); node: the axis
-        (node id) whose tuner decided, for a record of several axes (None: the config's node_id).
+        (node id) whose tuner decided, for a record of several axes (None: the config's node_id);
+        allowance_s: the host's allowance for the cycle in force (link.host_allowance_s), for a plot
+        of the cycle time against it.
 
         The reference ahead is not stored: replay derives it from the recorded scenario, as the
         host did.
         """
         obj = cycle_record(cycle, window_seq=getattr(window, "seq", None), gains_seq=gains_seq, dt=dt,
                            node=self.node_id if node is None else node)
+        if allowance_s is not None:
+            obj["allowance_us"] = allowance_s * 1e6
         self.log("debug", cycle_line(obj), "hil.tuner")
         states, shape = array_bytes(window.states)
         self._queue(("cycle", time.time_ns(), obj, states, shape, array_bytes(window.u)[0]))
@@ -195,8 +199,8 @@ class Recorder:
         self._queue(("trace", time.time_ns(), t0, list(columns), raw, shape))
 
     def truth(self, rows, node: int | None = None) -> None:
-        """Rows (n, 8) of the plant's truth, columns schemas.TRUTH_FIELDS (t s, w rad/s, ref rad/s,
-        ia A, ib A, u V, kp, ki): one /plant/truth message each, at log time run_start_ns + t."""
+        """Rows (n, 9) of the plant's truth, columns schemas.TRUTH_FIELDS (t s, w rad/s, ref rad/s,
+        err rad/s, ia A, ib A, u V, kp, ki): one /plant/truth message each, at log time run_start_ns + t."""
         raw, shape = array_bytes(rows)
         self._queue(("truth", self.run_start_ns, node, raw, shape))
 
