@@ -64,7 +64,8 @@ def _sets(sets: list[str]) -> list[str]:
     return [a for s in sets for a in ("--set", s)]
 
 
-def _apart(netns: str, config: str, sets: list[str], share) -> tuple[subprocess.CompletedProcess, dict | None]:
+def _apart(netns: str, config: str, sets: list[str], share,
+           extra: tuple = ()) -> tuple[subprocess.CompletedProcess, dict | None]:
     """The drive and the host as two commands, each in its cgroup of `share` (CpuShare): the
     host's result, and the drive's figures (as hil bench --spawn-drive reports them)."""
     run = [str(NETNS), "exec", netns]   # (inside the group before the namespace: `ip netns exec` hides /sys's cgroups)
@@ -73,7 +74,7 @@ def _apart(netns: str, config: str, sets: list[str], share) -> tuple[subprocess.
                              stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, cwd=ROOT)
     try:
         r = subprocess.run(share.wrap("host", run + [str(BIN / "hil"), "bench", "--config", config, "--json",
-                                                     *_sets(sets)]),
+                                                     *extra, *_sets(sets)]),
                            capture_output=True, text=True, timeout=RUN_TIMEOUT_S, cwd=ROOT)
         text, _ = drive.communicate(timeout=RUN_TIMEOUT_S)
     finally:
@@ -89,20 +90,38 @@ def _apart(netns: str, config: str, sets: list[str], share) -> tuple[subprocess.
     return r, drive_figures(d if "axes" in d else {**d, "axes": [d]})
 
 
-def one_run(netns: str, config: str, sets: list[str], share=None) -> dict:
+LIVE_PORT = 8765
+LIVE_CLIENT = ROOT / "benchmarks" / "live_client.py"
+
+
+def one_run(netns: str, config: str, sets: list[str], share=None, live: bool = False) -> dict:
     """One `hil bench --spawn-drive --json` in the namespace (with share: the two sides apart,
-    each in its cgroup): its figures, or its error."""
+    each in its cgroup; live: with --live and benchmarks/live_client.py subscribed to every
+    channel): its figures, or its error."""
     t0 = time.monotonic()
     drive_figs = None
+    client = None
+    extra = ["--live", f"127.0.0.1:{LIVE_PORT}", "--live-wait", "60"] if live else []
     try:
+        if live:
+            client = subprocess.Popen([str(NETNS), "exec", netns, sys.executable, str(LIVE_CLIENT), str(LIVE_PORT)],
+                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         if share is None:
             cmd = [str(NETNS), "exec", netns, str(BIN / "hil"), "bench", "--config", config, "--spawn-drive", "--json",
-                   *_sets(sets)]
+                   *extra, *_sets(sets)]
             r = subprocess.run(cmd, capture_output=True, text=True, timeout=RUN_TIMEOUT_S, cwd=ROOT)
         else:
-            r, drive_figs = _apart(netns, config, sets, share)
+            r, drive_figs = _apart(netns, config, sets, share, extra)
     except subprocess.TimeoutExpired:
         return {"error": f"no result within {RUN_TIMEOUT_S:.0f} s"}
+    finally:
+        live_out = None
+        if client is not None:
+            try:
+                live_out = json.loads((client.communicate(timeout=60)[0] or "null").strip().splitlines()[-1])
+            except (subprocess.TimeoutExpired, json.JSONDecodeError, IndexError):
+                client.kill()
+                live_out = {"error": "the live client gave no result"}
     lines = r.stdout.strip().splitlines()
     if r.returncode != 0 or not lines:
         return {"error": f"exit {r.returncode}: {r.stderr.strip()[-2000:]}"}
@@ -126,6 +145,8 @@ def one_run(netns: str, config: str, sets: list[str], share=None) -> dict:
         "done": out.get("done"),
         "time_mode": out.get("time_mode"),
     }
+    if live_out is not None:
+        row["live_client"] = live_out
     drive = out.get("drive")   # the drive's real-time figures, where the bench reports them
     if isinstance(drive, dict):
         lag = drive.get("lag_ms") if isinstance(drive.get("lag_ms"), dict) else {}
@@ -202,6 +223,21 @@ def summary(rows: list[dict]) -> dict:
     }
 
 
+def live_summary(without: list[dict], with_live: list[dict]) -> dict:
+    """The runs with --live beside those without (alternated in the same sitting): each side's
+    summary, and the ratio of their cycle p99 medians."""
+    import statistics
+
+    def p99s(rows):
+        return [r["cycle_us"]["p99"] for r in rows if "error" not in r and r["cycle_us"].get("p99")]
+
+    a, b = p99s(without), p99s(with_live)
+    return {"runs": with_live, "summary": summary(with_live), "without_summary": summary(without),
+            "cycle_p99_median_us": {"without": statistics.median(a) if a else None,
+                                    "with_live": statistics.median(b) if b else None},
+            "cycle_p99_ratio": round(statistics.median(b) / statistics.median(a), 4) if a and b else None}
+
+
 def in_process_cycle(share) -> dict:
     """`hil simulate --json` (NOC seed 1): cycle us free, under the share, and under it with
     SCHED_FIFO; ratios to free (how well the share stands in for a slower machine)."""
@@ -236,6 +272,10 @@ def main(argv: list[str] | None = None) -> int:
                     help="passed to each `hil bench` (e.g. time_mode=realtime on lockstep-netns.yaml)")
     ap.add_argument("--stall-seconds", type=float, default=3.0, metavar="S",
                     help="how long machine_stalls.py probes after the runs (default 3; 0: skip)")
+    ap.add_argument("--live", action="store_true",
+                    help="each run twice, alternately: without and with `hil bench --live` and a client "
+                         "(benchmarks/live_client.py) subscribed to every channel; their summaries and the "
+                         "ratio of the cycle p99 medians (with / without)")
     ap.add_argument("--cpu-share", type=float, metavar="F",
                     help="each side in a cgroup limited to a fraction F of a core (root; F <= 0.47 with SCHED_FIFO)")
     args = ap.parse_args(argv)
@@ -261,6 +301,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"bench_realtime.py: cannot create network namespace {ns}: {up.stderr.strip()}", file=sys.stderr)
         return 2
     rows: list[dict] = []
+    live_rows: list[dict] = []
     shared = None
     try:
         t0 = time.time()
@@ -268,6 +309,10 @@ def main(argv: list[str] | None = None) -> int:
             row = one_run(ns, args.config, args.sets, share)
             rows.append(row)
             print(progress(i, args.runs, row), file=sys.stderr, flush=True)
+            if args.live:
+                row = one_run(ns, args.config, args.sets, share, live=True)
+                live_rows.append(row)
+                print("  --live " + progress(i, args.runs, row), file=sys.stderr, flush=True)
         if share is not None:
             shared = {"share": args.cpu_share, **share.settings(), "throttled_in_the_runs": share.throttled(),
                       "in_process_cycle_us": in_process_cycle(share)}
@@ -280,7 +325,8 @@ def main(argv: list[str] | None = None) -> int:
     result = {"benchmark": "bench_realtime", "machine": machine(), "config": args.config, "sets": args.sets,
               "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(t0)), "seconds": round(t1 - t0, 1),
               "runs": rows, "machine_stalls": probe, "summary": summary(rows),
-              **({"cpu_share": shared} if shared is not None else {})}
+              **({"cpu_share": shared} if shared is not None else {}),
+              **({"live": live_summary(rows, live_rows)} if args.live else {})}
     json.dump(result, sys.stdout)
     sys.stdout.write("\n")
     return 0 if all("error" not in r for r in rows) else 1

@@ -65,6 +65,7 @@ class Recorder:
         self.bytes_written = 0
         self.closed = False
         self.live_address: tuple[str, int] | None = None
+        self._client_seen = False
         self._proc = self._sink = None
         if background or live:
             cmd = [sys.executable, "-m", "hil.record.sink", "-" if f is None else str(f.fileno()),
@@ -86,9 +87,16 @@ class Recorder:
         self._bridge.attach()
 
     def _live_started(self, live: str, timeout_s: float = 60.0) -> tuple[str, int]:
-        """(host, port) the writer process's live view listens on; ValueError naming why it did not start."""
-        ready = select.select([self._proc.stdout], [], [], timeout_s)[0]
-        line = self._proc.stdout.readline().decode().strip() if ready else ""
+        """(host, port) the writer process's live view listens on; ValueError naming why it did not
+        start. (A client quick enough may subscribe before the address line: noted for wait_for_client.)"""
+        t_end = time.monotonic() + timeout_s
+        line = ""
+        while time.monotonic() < t_end and select.select([self._proc.stdout], [], [], t_end - time.monotonic())[0]:
+            line = self._proc.stdout.readline().decode().strip()
+            if line.startswith("subscribed "):
+                self._client_seen = True
+                continue
+            break
         if not line.startswith("live "):
             self._proc.kill()
             self._proc.wait()
@@ -101,9 +109,12 @@ class Recorder:
         """Wait until a live client subscribes to a channel (at most timeout_s s): whether one did."""
         if self._proc is None or self.live_address is None:
             return False
+        if self._client_seen:
+            return True
         if not select.select([self._proc.stdout], [], [], timeout_s)[0]:
             return False
-        return self._proc.stdout.readline().startswith(b"subscribed ")
+        self._client_seen = self._proc.stdout.readline().startswith(b"subscribed ")
+        return self._client_seen
 
     def frame(self, direction: str, m: can.Message, name: str | None = None, signals: dict | None = None) -> None:
         """Queue a frame exactly as on the bus (direction "tx" or "rx"), with its decoded signals
