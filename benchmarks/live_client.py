@@ -20,13 +20,16 @@ import websockets
 
 async def listen(port: int, timeout_s: float) -> dict:
     t_end = time.monotonic() + timeout_s
+    attempts = 0
     while True:
+        attempts += 1
         try:
             ws = await websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1"], max_size=None)
             break
-        except OSError:
+        except (OSError, websockets.exceptions.InvalidHandshake) as e:
             if time.monotonic() > t_end:
-                return {"error": f"no live view on port {port} within {timeout_s} s"}
+                return {"error": f"no live view on port {port} within {timeout_s} s ({attempts} attempts; "
+                                 f"the last: {type(e).__name__}: {e})"}
             await asyncio.sleep(0.05)
     topics: dict[int, str] = {}
     counts: dict[str, list[int]] = {}

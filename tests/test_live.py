@@ -151,3 +151,28 @@ def test_a_bad_address_or_a_taken_port_is_a_clear_error(capsys):
         port = taken.getsockname()[1]
         with pytest.raises(ValueError, match=rf"--live 127.0.0.1:{port}: the live view did not start: .+"):
             Recorder(None, live=f"127.0.0.1:{port}")
+
+
+def test_tune_live_over_the_netns_bus_serves_the_tune(netns, tmp_path):
+    """`hil tune --live` against a firmware-sim process, a client in the same namespace
+    (benchmarks/live_client.py, subscribed to every channel): it sees each cycle the tune ran."""
+    from helpers import netns_popen, stop
+
+    port = 8765
+    drive = netns_popen(netns, str(BIN / "firmware-sim"), "--config", "configs/bench/lockstep-netns.yaml",
+                        "--set", "scenario.duration_s=0.5")
+    client = netns_popen(netns, sys.executable, str(ROOT / "benchmarks/live_client.py"), str(port))
+    tune = netns_popen(netns, str(BIN / "hil"), "tune", "--config", "configs/bench/lockstep-netns.yaml",
+                       "--live", str(port), "--live-wait", "120", "--json")
+    try:
+        out, err = tune.communicate(timeout=HANG_S)
+        seen, client_err = client.communicate(timeout=HANG_S)
+    finally:
+        stop(tune, drive, client)
+    assert tune.returncode == 0, (err, seen, client_err)
+    summary = json.loads(out)
+    assert summary["live"] == f"ws://127.0.0.1:{port}" and "log" not in summary
+    got = json.loads(seen)
+    assert got["subprotocol"] == SUBPROTOCOL
+    assert got["messages"]["/tuner/cycles"] == summary["cycles"] == 100
+    assert got["messages"]["/can/frames"] == summary["frames"]["tx"] + summary["frames"]["rx"]

@@ -44,6 +44,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--live", nargs="?", const="127.0.0.1:8765", metavar="[HOST:]PORT",
                    help="serve the record's channels live over the Foxglove WebSocket protocol (default "
                         "127.0.0.1:8765), with --record or without (not with --record-split-s)")
+    p.add_argument("--live-wait", type=float, default=0.0, metavar="S",
+                   help="with --live: wait up to S s for a client to subscribe before tuning starts")
     p.add_argument("--extension-timeout", type=float, metavar="S",
                    help="seconds to wait for the first capture window (default: 3 tuning periods + 0.5 s)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -143,5 +145,8 @@ def _recorder(args: argparse.Namespace, bench: dict):
         rec = Recorder(args.record, live=args.live, **kw)
         if rec.live_address:
             announce(*rec.live_address)
+            if args.live_wait > 0 and not rec.wait_for_client(args.live_wait):
+                print(f"hil tune: no live client subscribed within {args.live_wait} s: tuning starts all the same",
+                      file=sys.stderr)
     rec.config(bench)
     return rec

@@ -16,9 +16,11 @@ import ipaddress
 import json
 import sys
 import threading
+import time
 
 DEFAULT_HOST, DEFAULT_PORT = "127.0.0.1", 8765
 BACKLOG = 4096        # messages buffered per client before the oldest are dropped
+LINGER_S = 0.5        # at the end, how long the clients get to take what is queued for them
 
 
 def parse_address(text: str | None) -> tuple[str, int]:
@@ -48,20 +50,17 @@ def is_loopback(host: str) -> bool:
 
 
 class _Subscriptions:
-    """foxglove.websocket.ServerListener: how many clients subscribe to each channel id; the first
+    """foxglove.websocket.ServerListener: how many clients subscribe to each channel id; each
     subscription is announced on stdout ("subscribed TOPIC"), for Recorder.wait_for_client."""
 
     def __init__(self):
         self.count: dict[int, int] = {}
         self._lock = threading.Lock()   # (the SDK calls back from its own threads)
-        self._announced = False
 
     def on_subscribe(self, client, channel) -> None:
         with self._lock:
             self.count[channel.id] = self.count.get(channel.id, 0) + 1
-            if not self._announced:
-                self._announced = True
-                print(f"subscribed {channel.topic}", flush=True)
+            print(f"subscribed {channel.topic}", flush=True)
 
     def on_unsubscribe(self, client, channel) -> None:
         with self._lock:
@@ -96,6 +95,10 @@ class LiveServer:
         self.published += 1
 
     def stop(self) -> None:
+        """Stop serving, once the clients have had LINGER_S to take what is queued for them (the
+        SDK sends from its own threads and has no flush)."""
+        if any(self._subs.count.values()):
+            time.sleep(LINGER_S)
         self.server.stop()
 
 

@@ -105,15 +105,18 @@ class Recorder:
         _k, host, port = line.split()
         return host, int(port)
 
-    def wait_for_client(self, timeout_s: float) -> bool:
-        """Wait until a live client subscribes to a channel (at most timeout_s s): whether one did."""
+    def wait_for_client(self, timeout_s: float, settle_s: float = 0.5) -> bool:
+        """Wait until a live client subscribes (at most timeout_s s), then until settle_s s pass
+        without a further subscription (a client subscribes to its channels one by one): whether
+        one did."""
         if self._proc is None or self.live_address is None:
             return False
-        if self._client_seen:
-            return True
-        if not select.select([self._proc.stdout], [], [], timeout_s)[0]:
-            return False
-        self._client_seen = self._proc.stdout.readline().startswith(b"subscribed ")
+        wait = settle_s if self._client_seen else timeout_s
+        while select.select([self._proc.stdout], [], [], wait)[0]:
+            line = self._proc.stdout.readline()
+            if not line.startswith(b"subscribed "):
+                break   # (the writer ended)
+            self._client_seen, wait = True, settle_s
         return self._client_seen
 
     def frame(self, direction: str, m: can.Message, name: str | None = None, signals: dict | None = None) -> None:
