@@ -11,6 +11,8 @@ seconds: how long it stops them), so that a bad run can be told from a bad minut
   python benchmarks/bench_realtime.py --config configs/bench/lockstep-netns.yaml --set time_mode=realtime
   python benchmarks/bench_realtime.py --set realtime.drive.cpu_affinity=[1] --set realtime.host.cpu_affinity=[0]
   python benchmarks/bench_realtime.py --cpu-share 0.4      # each side on 40 % of a core: a 2.5x slower machine
+  python benchmarks/bench_realtime.py --runs 5 --record /tmp/rt   # alternately without and with --record (audited)
+  python benchmarks/bench_realtime.py --runs 5 --live              # ... without and with --live and a client
 
 --cpu-share F starts the drive (firmware-sim) and the host (hil bench, no --spawn-drive) each in a
 cgroup limited to a fraction F of a core (benchmarks/cpushare.py), and measures how well that
@@ -94,14 +96,17 @@ LIVE_PORT = 8765
 LIVE_CLIENT = ROOT / "benchmarks" / "live_client.py"
 
 
-def one_run(netns: str, config: str, sets: list[str], share=None, live: bool = False) -> dict:
+def one_run(netns: str, config: str, sets: list[str], share=None, live: bool = False,
+            record: Path | None = None) -> dict:
     """One `hil bench --spawn-drive --json` in the namespace (with share: the two sides apart,
     each in its cgroup; live: with --live and benchmarks/live_client.py subscribed to every
-    channel): its figures, or its error."""
+    channel; record: with --record there, then `hil audit` of it): its figures, or its error."""
     t0 = time.monotonic()
     drive_figs = None
     client = None
     extra = ["--live", f"127.0.0.1:{LIVE_PORT}", "--live-wait", "60"] if live else []
+    if record is not None:
+        extra += ["--record", str(record)]
     try:
         if live:
             client = subprocess.Popen([str(NETNS), "exec", netns, sys.executable, str(LIVE_CLIENT), str(LIVE_PORT)],
@@ -147,6 +152,15 @@ def one_run(netns: str, config: str, sets: list[str], share=None, live: bool = F
     }
     if live_out is not None:
         row["live_client"] = live_out
+    if record is not None:
+        a = subprocess.run([str(BIN / "hil"), "audit", str(record), "--json"], capture_output=True, text=True,
+                           timeout=RUN_TIMEOUT_S, cwd=ROOT)
+        try:
+            audit = json.loads(a.stdout.strip().splitlines()[-1])
+            row["audit"] = {"ok": audit.get("ok"), "problems": len(audit.get("problems") or []),
+                            "bytes": record.stat().st_size}
+        except (json.JSONDecodeError, IndexError):
+            row["audit"] = {"ok": False, "error": a.stderr.strip()[-500:]}
     drive = out.get("drive")   # the drive's real-time figures, where the bench reports them
     if isinstance(drive, dict):
         lag = drive.get("lag_ms") if isinstance(drive.get("lag_ms"), dict) else {}
@@ -223,9 +237,9 @@ def summary(rows: list[dict]) -> dict:
     }
 
 
-def live_summary(without: list[dict], with_live: list[dict]) -> dict:
-    """The runs with --live beside those without (alternated in the same sitting): each side's
-    summary, and the ratio of their cycle p99 medians."""
+def paired_summary(without: list[dict], with_live: list[dict]) -> dict:
+    """The runs with --live or --record beside those without (alternated in the same sitting):
+    each side's summary, and the ratio of their cycle p99 medians."""
     import statistics
 
     def p99s(rows):
@@ -276,11 +290,16 @@ def main(argv: list[str] | None = None) -> int:
                     help="each run twice, alternately: without and with `hil bench --live` and a client "
                          "(benchmarks/live_client.py) subscribed to every channel; their summaries and the "
                          "ratio of the cycle p99 medians (with / without)")
+    ap.add_argument("--record", metavar="DIR",
+                    help="as --live, with `hil bench --record DIR/run-N.mcap` (and --live too, if given); each "
+                         "record audited with `hil audit`")
     ap.add_argument("--cpu-share", type=float, metavar="F",
                     help="each side in a cgroup limited to a fraction F of a core (root; F <= 0.47 with SCHED_FIFO)")
     args = ap.parse_args(argv)
     if args.runs < 1:
         ap.error("--runs must be at least 1")
+    if args.record:
+        Path(args.record).mkdir(parents=True, exist_ok=True)
     share = None
     if args.cpu_share is not None:
         sys.path.insert(0, str(ROOT / "benchmarks"))
@@ -309,10 +328,13 @@ def main(argv: list[str] | None = None) -> int:
             row = one_run(ns, args.config, args.sets, share)
             rows.append(row)
             print(progress(i, args.runs, row), file=sys.stderr, flush=True)
-            if args.live:
-                row = one_run(ns, args.config, args.sets, share, live=True)
+            if args.live or args.record:
+                rec = Path(args.record) / f"run-{i:02d}.mcap" if args.record else None
+                row = one_run(ns, args.config, args.sets, share, live=args.live, record=rec)
                 live_rows.append(row)
-                print("  --live " + progress(i, args.runs, row), file=sys.stderr, flush=True)
+                label = " ".join(x for x, on in (("--live", args.live), ("--record", rec)) if on)
+                audit = f", audit {'ok' if row['audit'].get('ok') else 'FAILED'}" if "audit" in row else ""
+                print(f"  {label} {progress(i, args.runs, row)}{audit}", file=sys.stderr, flush=True)
         if share is not None:
             shared = {"share": args.cpu_share, **share.settings(), "throttled_in_the_runs": share.throttled(),
                       "in_process_cycle_us": in_process_cycle(share)}
@@ -326,7 +348,8 @@ def main(argv: list[str] | None = None) -> int:
               "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(t0)), "seconds": round(t1 - t0, 1),
               "runs": rows, "machine_stalls": probe, "summary": summary(rows),
               **({"cpu_share": shared} if shared is not None else {}),
-              **({"live": live_summary(rows, live_rows)} if args.live else {})}
+              **({"paired": {"with": [x for x, on in (("--live", args.live), ("--record", args.record)) if on],
+                             **paired_summary(rows, live_rows)}} if live_rows else {})}
     json.dump(result, sys.stdout)
     sys.stdout.write("\n")
     return 0 if all("error" not in r for r in rows) else 1
