@@ -248,7 +248,7 @@ def paired_summary(without: list[dict], with_live: list[dict]) -> dict:
     a, b = p99s(without), p99s(with_live)
     return {"runs": with_live, "summary": summary(with_live), "without_summary": summary(without),
             "cycle_p99_median_us": {"without": statistics.median(a) if a else None,
-                                    "with_live": statistics.median(b) if b else None},
+                                    "with": statistics.median(b) if b else None},
             "cycle_p99_ratio": round(statistics.median(b) / statistics.median(a), 4) if a and b else None}
 
 
