@@ -33,14 +33,21 @@ def netns_popen(netns: str, *args: str) -> subprocess.Popen:
                             cwd=ROOT)
 
 
-def wait_for_line(path: Path, needle: str, timeout: float = HANG_S) -> str:
-    """The first line of the file at path that contains needle, once it is there."""
+def wait_for_line(path: Path, needle: str, timeout: float = HANG_S, procs: tuple = ()) -> str:
+    """The first line of the file at path that contains needle, once it is there. procs: the
+    processes (netns_popen's) whose end means it never will be (their exit and stderr then go in
+    the failure)."""
     t_end = time.monotonic() + timeout
     while time.monotonic() < t_end:
         if path.exists():
             for line in path.read_text().splitlines():
                 if needle in line:
                     return line
+        ended = [p for p in procs if p.poll() is not None]
+        if ended:
+            why = "; ".join(f"{' '.join(map(str, p.args[3:5]))} exited {p.returncode}: "
+                            f"{(p.stderr.read() if p.stderr else '')[-2000:]}" for p in ended)
+            raise AssertionError(f"no {needle!r} in {path}: {why}")
         time.sleep(0.02)
     raise AssertionError(f"no {needle!r} in {path} within {timeout} s:\n{path.read_text() if path.exists() else ''}")
 

@@ -339,9 +339,12 @@ def test_writer_process_and_in_process_writer_record_the_same(tmp_path, backgrou
     assert rec.bytes_written == path.stat().st_size > 0
     a, b = read_log(ref), read_log(path)
     assert not b.truncated and set(b.messages) == {"/config", "/can/frames", "/can/signals", "/tuner/cycles",
-                                                    "/plant/trace", "/summary"}
+                                                    "/plant/trace", "/summary", "/bus/load", "/log"}
     for topic in a.messages:
-        assert a.topic(topic) == b.topic(topic), topic
+        if topic == "/log":   # (each line stamped when it was written)
+            assert [m["message"] for m in a.topic(topic)] == [m["message"] for m in b.topic(topic)]
+        else:
+            assert a.topic(topic) == b.topic(topic), topic
     assert len(b.topic("/can/frames")) == 200 and len(b.topic("/can/signals")) == 200
     cyc = b.first("/tuner/cycles")
     assert unpack_array(cyc["states"]).tolist() == np.arange(10.0).reshape(2, 5).tolist()

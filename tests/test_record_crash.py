@@ -69,7 +69,7 @@ def _run_with_kill(netns: str, tmp_path: Path, victim: str, after_s: float = 1.5
     host = _popen(netns, str(BIN / "hil"), "bench", "--config", REALTIME, "--record", str(path), "--json",
                   "--set", "link.drive_timeout_s=1.0")
     try:
-        wait_for_line(log, "start: real-time")
+        wait_for_line(log, "start: real-time", procs=(host, drive))
         time.sleep(after_s)
         writer = _children(host.pid)
         killed = {"host": [host.pid], "drive": [drive.pid], "host+writer": [host.pid, *writer]}[victim]

@@ -20,12 +20,14 @@ class BusLoad:
         self._start: float | None = None
         self._busy = 0.0
         self._count = {"tx": 0, "rx": 0}
+        self._times: dict[tuple, float] = {}   # (bytes, extended, fd) -> s, at these bitrates
 
     def configure(self, cfg: dict) -> None:
         """Take the bitrates of a run's config (its link section), where it has them."""
         link = cfg.get("link") or {}
         self.bitrate = float(link.get("bitrate") or self.bitrate)
         self.data_bitrate = link.get("data_bitrate") or self.data_bitrate
+        self._times.clear()
 
     def add(self, ts: float, n_bytes: int, extended: bool, fd: bool, direction: str) -> dict | None:
         """One frame at bus time ts (s); the window it closes, if any."""
@@ -35,11 +37,16 @@ class BusLoad:
         elif ts >= self._start + self.window_s:
             done = self.flush()
             self._start = math.floor(ts / self.window_s) * self.window_s
-        try:
-            self._busy += frame_time_s(min(n_bytes, 64 if fd else 8), self.bitrate, extended=extended, fd=fd,
-                                       data_bitrate=self.data_bitrate)
-        except ValueError:   # (a frame no bus could carry: counted, not timed)
-            pass
+        key = (n_bytes, extended, fd)
+        t = self._times.get(key)
+        if t is None:
+            try:
+                t = frame_time_s(min(n_bytes, 64 if fd else 8), self.bitrate, extended=extended, fd=fd,
+                                 data_bitrate=self.data_bitrate)
+            except ValueError:   # (a frame no bus could carry: counted, not timed)
+                t = 0.0
+            self._times[key] = t
+        self._busy += t
         self._count[direction] = self._count.get(direction, 0) + 1
         return done
 

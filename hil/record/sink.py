@@ -155,8 +155,9 @@ class Sink:
             name, signals = self._decode(arbitration_id, data, flags, dlc, channel, ts)
         if name is not None and "remote" not in signals:
             obj = {"message": name, "node": (arbitration_id >> NODE_SHIFT) & NODE_MASK, "direction": direction,
-                   "signals": {k: v for k, v in signals.items() if math.isfinite(v)}}
-            if len(obj["signals"]) < len(signals):
+                   "signals": signals}
+            if not all(map(math.isfinite, signals.values())):
+                obj["signals"] = {k: v for k, v in signals.items() if math.isfinite(v)}
                 obj["nonfinite"] = [k for k, v in signals.items() if not math.isfinite(v)]
             self._put("/can/signals", obj, t_ns)
 
