@@ -18,8 +18,6 @@ import logging
 import signal
 import sys
 
-import can
-
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="firmware-sim", description=__doc__,
@@ -56,7 +54,9 @@ def main(argv: list[str] | None = None) -> int:
 
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     try:
-        bus = can.Bus(**bench["bus"])
+        from hil.bus.open import open_can
+
+        bus = open_can(bench["bus"])
     except Exception as e:
         print(f"firmware-sim: cannot open bus {bench['bus']}: {e}", file=sys.stderr)
         return 2

@@ -38,6 +38,7 @@ import time
 import can
 import numpy as np
 
+from hil.bus.open import open_can
 from hil.protocol import codec as P
 from hil.protocol.budget import frame_time_s
 from hil.rng import hash_uniform
@@ -90,7 +91,7 @@ class FaultBus(can.BusABC):
         inner = dict(bus)
         if channel is not None and "channel" not in inner:
             inner["channel"] = channel
-        self.inner = can.Bus(**inner)
+        self.inner = open_can(inner)
         self.seed = int(self.cfg["seed"] if seed is None else seed) if (seed is not None or self.cfg["seed"]
                                                                            is not None) else 0
         self.lockstep = lockstep

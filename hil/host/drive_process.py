@@ -12,6 +12,7 @@ import can
 
 from hil.bus.faults import FaultBus
 from hil.bus.faults import active as faults_active
+from hil.bus.open import open_can
 
 
 class BusUnavailable(RuntimeError):
@@ -25,7 +26,7 @@ def open_bus(bench: dict, host: bool = False) -> can.BusABC:
         if host and faults_active(bench.get("faults")):
             return FaultBus(bus=bench["bus"], faults=bench["faults"], lockstep=bench["time_mode"] == "lockstep",
                             bitrate=bench["link"]["bitrate"])
-        return can.Bus(**bench["bus"])
+        return open_can(bench["bus"])
     except (can.CanError, OSError, ValueError, ImportError) as e:
         raise BusUnavailable(f"cannot open bus {bench['bus']}: {e}") from None
 
