@@ -40,6 +40,7 @@ import numpy as np
 from firmware_sim.frames import FrameHandler
 from firmware_sim.gains import GainsGate
 from firmware_sim.runner import PlantRunner
+from firmware_sim.security import DriveSecurity
 from firmware_sim.summary import drive_summary
 from firmware_sim.watchdog import Watchdog
 from hil.bus.faults import active as fault_layer_active
@@ -108,7 +109,8 @@ class Drive:
         self.window_seq = 0
         self.counters = {"rx": 0, "tx": 0, "rejected": 0, "unknown": 0, "ignored": 0, "acks": 0,
                          "deadline_misses": 0, "windows": 0, "unpaired_gains": 0, "stale_gains": 0,
-                         "repeated_answers": 0, "lockstep_syncs": 0, "tx_errors": 0, "withheld": 0}
+                         "repeated_answers": 0, "lockstep_syncs": 0, "tx_errors": 0, "withheld": 0,
+                         "security_ignored": 0}
         self.extensions = False   # a host has spoken the bench's extensions: windows, acks, metrics go out
         self.recorder = None   # firmware_sim.record.DriveRecord (firmware-sim --record)
         self.lag_s = 0.0     # real time: how far simulated time has fallen behind the wall clock (s)
@@ -119,6 +121,9 @@ class Drive:
         self.frames = FrameHandler(self)
         self.gate = GainsGate(self)
         self.watchdog = Watchdog(self)
+        # security.mode cmac: gains only through their AES-CMAC (firmware_sim.security)
+        security = bench.get("security") or {}
+        self.security = DriveSecurity(self, security) if security.get("mode") == "cmac" else None
 
     # the parts' state, under the drive's names (firmware_sim.axes, tests and benchmarks use them)
     armed = _kept_on("gate", "armed")

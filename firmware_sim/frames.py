@@ -1,7 +1,9 @@
 """The drive's receive side: every frame is decoded and checked, then acted on. Unknown ids are
 counted, wrong lengths and NaN, infinite or out-of-range values are rejected with an
 Error_Report (Bench_Drive, MUX_ERROR) and never acted on; another node's frames (and our own
-echo) are ignored. Gains go to the drive's GainsGate, Clear_Errors to its watchdog."""
+echo) are ignored. Gains go to the drive's GainsGate (with security.mode cmac through its
+DriveSecurity first, which counts what it refuses instead of reporting it), Clear_Errors to its
+watchdog."""
 
 from __future__ import annotations
 
@@ -17,7 +19,8 @@ log = logging.getLogger("firmware_sim")
 TWO_PI = 2.0 * math.pi
 
 
-HOST_EXTENSIONS = ("Bench_Host", "Exact_Gains", "Lockstep_Sync", "Answer_FD")   # a host that speaks them
+HOST_EXTENSIONS = ("Bench_Host", "Exact_Gains", "Lockstep_Sync", "Answer_FD", "Gains_Auth", "Freshness_Sync",
+                   "Answer_FD_Auth")   # a host that speaks them
 
 
 class FrameHandler:
@@ -48,7 +51,10 @@ class FrameHandler:
             f = d.codec.decode(frame, sender=None if frame.is_remote_frame else "Host")
         except P.ProtocolError as e:
             self._record(frame)
-            self.reject(e.code, frame, str(e))
+            if d.security is not None and d.security.claims(frame):   # a gains-related frame, malformed
+                d.security.malformed(frame, str(e))
+            else:
+                self.reject(e.code, frame, str(e))
             return
         except Exception as e:  # a drive must survive anything on the wire
             self._record(frame)
@@ -64,7 +70,10 @@ class FrameHandler:
         d.watchdog.heard(f)
         d.gate.heard(f)
         if frame.is_remote_frame and f.name not in self.REQUESTS:
-            self.reject(P.BAD_VALUE, frame, f"remote frame for {f.name}: a command carries data")
+            if d.security is not None and d.security.claims(frame):
+                d.security.malformed(frame, f"remote frame for {f.name}")
+            else:
+                self.reject(P.BAD_VALUE, frame, f"remote frame for {f.name}: a command carries data")
             return
         try:
             getattr(self, "_on_" + f.name.lower(), self._on_unhandled)(f)
@@ -89,23 +98,66 @@ class FrameHandler:
         self.reject(P.UNKNOWN_ID, f.raw, f"{f.name} is not a command")
 
     def _on_set_vel_gains(self, f: P.Frame) -> None:
-        self.drive.gate.on_gains(f, f.signals["Vel_Gain"], f.signals["Vel_Integrator_Gain"])
+        self._gains(f, f.signals["Vel_Gain"], f.signals["Vel_Integrator_Gain"])
 
     def _on_exact_gains(self, f: P.Frame) -> None:
-        self.drive.gate.on_gains(f, f.signals["X_Kp"], f.signals["X_Ki"])
+        self._gains(f, f.signals["X_Kp"], f.signals["X_Ki"])
+
+    def _gains(self, f: P.Frame, kp: float, ki: float) -> None:
+        """A gains frame: with security.mode cmac only through its authenticator (firmware_sim.security)."""
+        d = self.drive
+        if d.security is not None:
+            d.security.on_gains(f, kp, ki)
+        else:
+            d.gate.on_gains(f, kp, ki)
 
     def _on_answer_fd(self, f: P.Frame) -> None:
         """The whole answer to a window in one CAN FD frame: gains (numbered, checked) unless
-        Ans_Keep_Gains, then what Cycle_Done does."""
-        self.drive.gate.on_answer(f)
+        Ans_Keep_Gains, then what Cycle_Done does. With security.mode cmac its gains are refused
+        (unauthenticated: counted unpaired); it still answers the window, as Cycle_Done does."""
+        d = self.drive
+        if d.security is None:
+            d.gate.on_answer(f)
+        elif not f.signals["Ans_Keep_Gains"]:
+            d.security.unauthenticated(f)
         self._window_answered(f, int(f.signals["Ans_Window_Seq"]))
+
+    def _on_answer_fd_auth(self, f: P.Frame) -> None:
+        """Answer_FD with its freshness value and tag: with security.mode cmac its gains go to the
+        gate and it answers the window only when it verifies; with mode none it is an Answer_FD."""
+        d = self.drive
+        s = f.signals
+        if d.security is None:
+            if not s["Sec_Keep_Gains"]:
+                d.gate.on_answer(P.Frame(f.name, f.node, {"Ans_Keep_Gains": 0, "Ans_Gains_Seq": s["Sec_Gains_Seq"],
+                                                          "Ans_Kp": s["Sec_Kp"], "Ans_Ki": s["Sec_Ki"]}, f.raw))
+        elif not d.security.on_fd_answer(f):
+            return
+        self._window_answered(f, int(s["Sec_Window_Seq"]))
+
+    def _on_gains_auth(self, f: P.Frame) -> None:
+        d = self.drive
+        if d.security is not None:
+            d.security.on_auth(f)
+        else:
+            d.counters["security_ignored"] += 1   # (a cmac host, a drive with security.mode none)
+
+    def _on_freshness_sync(self, f: P.Frame) -> None:
+        d = self.drive
+        if d.security is not None:
+            d.security.on_sync(f)
+        else:
+            d.counters["security_ignored"] += 1
 
     def _on_bench_host(self, f: P.Frame) -> None:
         d = self.drive
         s = f.signals
         mux = s["Host_Mux"]
         if mux == P.HOST_GAINS_SEQ:
-            d.gate.arm(f)
+            if d.security is None:
+                d.gate.arm(f)
+            else:   # (numbers mean nothing under authentication: the freshness value orders the gains)
+                d.counters["security_ignored"] += 1
         elif mux == P.HOST_OPEN_LOOP:
             v = s["Open_Loop_Voltage"]
             u_limit = d.runner.plant.u_limit   # inf for an unsaturated source
@@ -182,6 +234,7 @@ class FrameHandler:
     _on_bench_drive = _on_unhandled
     _on_exact_sample = _on_unhandled
     _on_exact_metrics = _on_unhandled
+    _on_sync_request = _on_unhandled
 
     def _on_get_iq(self, f: P.Frame) -> None:
         if not f.signals.get("remote"):

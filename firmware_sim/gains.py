@@ -2,7 +2,9 @@
 is checked (finite, within the drive's kp and ki bounds), numbered (the Gains_Seq and CRC armed
 just before it, or the previous number plus one for a host that numbers nothing), dropped when
 unpaired, stale or repeated, then held for its effect sample or applied, and acknowledged
-(Gains_Ack; on a CAN FD link it rides the next capture window)."""
+(Gains_Ack; on a CAN FD link it rides the next capture window). With security.mode cmac the
+gains come from firmware_sim.security once verified (on_verified), numbered by their freshness
+value, and the intrusion alarm holds the gains in force."""
 
 from __future__ import annotations
 
@@ -12,6 +14,7 @@ from collections import deque
 import numpy as np
 
 from hil.protocol import codec as P
+from hil.protocol.secure import ACK_HELD
 
 APPLIED_KEPT = 8192   # gains applied kept by number (41 s of 5 ms cycles)
 
@@ -92,6 +95,18 @@ class GainsGate:
         self.next_seq = (seq + 1) & 0xFFFF
         self.set_gains(seq, kp, ki)
 
+    def on_verified(self, f: P.Frame, seq: int, kp: float, ki: float) -> None:
+        """Gains whose authentication verified (firmware_sim.security), numbered by it: checked,
+        then set (their freshness value, not their number, keeps them in order)."""
+        result = self.result(kp, ki)
+        if result:
+            self.refuse(f, seq, kp, ki, result)
+            return
+        self.numbered = True
+        self.last_seq = seq
+        self.next_seq = (seq + 1) & 0xFFFF
+        self.set_gains(seq, kp, ki)
+
     def on_answer(self, f: P.Frame) -> None:
         """The gains of an Answer_FD (numbered by it, checked) unless Ans_Keep_Gains."""
         s = f.signals
@@ -131,6 +146,10 @@ class GainsGate:
         """Valid, numbered gains: refused in fallback; in lockstep pending for the effect sample;
         in real time held for it, or applied on arrival."""
         d = self.drive
+        if d.security is not None and d.security.alarm:   # the intrusion alarm holds the last good gains
+            d.security.held += 1
+            self.ack(seq, ACK_HELD, kp, ki)
+            return
         if d.fallback:
             self.ack(seq, P.ACK_NOT_RUNNING, kp, ki)   # held gains until Clear_Errors
             return

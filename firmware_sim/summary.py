@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import math
 
+from firmware_sim.security import NONE_SUMMARY
+
 
 def drive_summary(d, wall_s: float, started: bool) -> dict:
     """Drive `d`'s summary: ISE (rad^2/s), samples, simulated and wall time (s), the fallback and
@@ -23,4 +25,5 @@ def drive_summary(d, wall_s: float, started: bool) -> dict:
             "latency_steps": d.latency_steps, "final_gains": r.gains.tolist(),
             "cpu_s": round(d.cpu_s, 4),
             "cpu_pct": round(100.0 * d.cpu_s / d.run_wall_s, 1) if d.run_wall_s else None,
-            "realtime": d.realtime, **d.counters}
+            "realtime": d.realtime, **d.counters,
+            "security": d.security.summary() if d.security is not None else dict(NONE_SUMMARY)}

@@ -9,6 +9,7 @@ import logging
 import time
 
 from hil.protocol import codec as P
+from hil.protocol.secure import ERROR_INTRUSION_ALARM
 
 log = logging.getLogger("firmware_sim")
 
@@ -65,9 +66,9 @@ class Watchdog:
             d.send_heartbeat()
 
     def clear_errors(self) -> None:
-        """Clear_Errors: the axis errors and the fallback."""
+        """Clear_Errors: the axis errors (all but the intrusion alarm's) and the fallback."""
         d = self.drive
-        d.axis_error = 0
+        d.axis_error &= ERROR_INTRUSION_ALARM   # (the intrusion alarm stays latched: Clear_Errors is not authenticated)
         if self.fallback:
             log.info("fallback cleared at sample %d", d.runner.k)
             if d.recorder is not None:

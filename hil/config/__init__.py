@@ -4,7 +4,8 @@
 - loading.py: reading YAML (read_yaml, parse_yaml), CONFIG_DIR, section_path, `extends`, `--set` (assign)
 - run.py: the run schema (motor, scenario, tuner, seed): build_run, load_run, load_section, validate_*
 - bench.py: bench configs: load_bench
-- bench_sections.py: a bench's bus (bus_section), time mode, link, drive limits, realtime and faults
+- bench_sections.py: a bench's bus (bus_section), time mode, link, drive limits, realtime, faults and
+  security (security_section)
 - axes.py: a bench's axes: axis_view, select_nodes, parse_nodes
 """
 
@@ -20,6 +21,7 @@ from hil.config.bench_sections import (
     RATE,
     REALTIME,
     REALTIME_SIDE,
+    SECURITY,
     TIME_MODES,
     MessageRef,
     bus_section,
@@ -57,7 +59,7 @@ __all__ = [
     "SCENARIO", "SECTIONS", "STEP", "STRATEGIES", "TUNER", "VALIDATORS", "build_run", "load_run", "load_section",
     "validate_motor", "validate_scenario", "validate_tuner",
     "BENCH_FIELDS", "load_bench",
-    "DRIVE_LIMITS", "FAULT_DIRECTION", "FAULTS", "LINK", "RATE", "REALTIME", "REALTIME_SIDE", "TIME_MODES",
+    "DRIVE_LIMITS", "FAULT_DIRECTION", "FAULTS", "LINK", "RATE", "REALTIME", "REALTIME_SIDE", "SECURITY", "TIME_MODES",
     "MessageRef", "bus_section",
     "AXIS_FIELDS", "axis_view", "parse_nodes", "select_nodes",
 ]

@@ -1,5 +1,5 @@
 """Bench configs: a run (or several axes, axes.py) plus the bus, time mode, link, drive limits,
-realtime and faults sections (bench_sections.py). `load_bench` reads and validates one."""
+realtime, faults and security sections (bench_sections.py). `load_bench` reads and validates one."""
 
 from __future__ import annotations
 
@@ -7,12 +7,12 @@ import os
 from pathlib import Path
 
 from hil.config.axes import axes_of, select_nodes, with_axes
-from hil.config.bench_sections import DRIVE_LIMITS, FAULTS, LINK, REALTIME, TIME_MODES, bus_section
+from hil.config.bench_sections import DRIVE_LIMITS, FAULTS, LINK, REALTIME, TIME_MODES, bus_section, security_section
 from hil.config.loading import assign, parse_yaml, read_yaml
 from hil.config.run import SECTIONS, build_run
 from hil.config.schema import Choice, ConfigError, Number
 
-BENCH_FIELDS = ("run", "bus", "node_id", "axes", "time_mode", "link", "drive", "realtime", "faults")
+BENCH_FIELDS = ("run", "bus", "node_id", "axes", "time_mode", "link", "drive", "realtime", "faults", "security")
 
 
 def load_bench(path: str | os.PathLike, sets: list[str] | tuple = (), seed: int | None = None,
@@ -65,7 +65,9 @@ def load_bench(path: str | os.PathLike, sets: list[str] | tuple = (), seed: int 
     faults = FAULTS.check(raw.get("faults"), "faults", file)
     if faults["seed"] is None:
         faults["seed"] = axes[0]["run"]["seed"]
+    security = security_section(raw.get("security"), p.parent, file, [a["node_id"] for a in axes])
     bench = {"bus": bus, "time_mode": mode, "link": link, "drive": drive, "realtime": realtime, "faults": faults,
+             "security": security,
              "sources": {"bench": file, "bus": bus_source, **axes[0]["run"]["sources"]}}
     return select_nodes(with_axes(bench, axes, file), nodes)
 

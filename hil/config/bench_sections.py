@@ -1,5 +1,6 @@
 """The sections of a bench config besides its run and axes: bus (bus_section), time mode, link,
-drive gain limits, realtime (a Linux rig's scheduling) and faults (the fault layer's settings)."""
+drive gain limits, realtime (a Linux rig's scheduling), faults (the fault layer's settings) and
+security (authenticated gains: security_section)."""
 
 from __future__ import annotations
 
@@ -103,3 +104,60 @@ def bus_section(ref, base: Path | None, file: str) -> tuple[dict, str]:
         raise ConfigError(source, "bus.interface",
                           "missing: the python-can interface (virtual, udp_multicast, socketcan)")
     return bus, source
+
+
+class FilePath(Spec):
+    """A path: a non-empty string (where it points is checked by the section that takes it)."""
+
+    def check(self, value, path, file):
+        if not isinstance(value, str) or not value:
+            raise ConfigError(file, path, f"must be a file path, got {value!r}")
+        return value
+
+
+# security: authenticated gains (issue 25; hil.security, hil.protocol.secure). mode none: the
+# gains frames are taken as they come (stock clients work); cmac: only those whose AES-CMAC verifies
+SECURITY = Fields({
+    "mode": Choice("none", "cmac"),
+    "key_file": Nullable(FilePath()),           # hil keys new --nodes 0-5 --out FILE
+    "freshness_window": Number(min=1, max=1 << 24, integer=True),   # largest jump a classic frame may rebuild to
+    "alarm_per_s": Number(gt=0),                # refused frames per second of the drive's clock that latch the alarm
+    "sync_period_s": POS,                       # the host's Freshness_Sync period (classic CAN)
+    "state_dir": Nullable(FilePath()),          # where the drive keeps its last accepted value (null: by the key file)
+    "state_fsync": Choice(True, False),         # fdatasync that value at each write (a power cut, not only a crash)
+}, defaults={"mode": "none", "key_file": None, "freshness_window": 1 << 16, "alarm_per_s": 50.0,
+             "sync_period_s": 1.0, "state_dir": None, "state_fsync": False})
+
+
+def _beside(value: str, base: Path) -> Path:
+    """A path as given when it exists (or is absolute), else relative to the bench file's directory."""
+    p = Path(value)
+    return p if p.is_absolute() or p.exists() else base / p
+
+
+def security_section(raw, base: Path, file: str, nodes: list[int]) -> dict:
+    """The bench's `security` section, its key file (found as given, else beside the bench file)
+    loaded and checked now: mode 0600 like ssh's, a host_to_drive key for every axis's node.
+    Paths come back absolute. No error quotes a key (hil.security.keys)."""
+    sec = SECURITY.check(raw, "security", file)
+    if sec["mode"] == "none":
+        return sec
+    if sec["key_file"] is None:
+        raise ConfigError(file, "security.key_file", "required with security.mode cmac "
+                                                     "(make one: hil keys new --nodes 0-5 --out keys.json)")
+    from hil.security.keys import KeyFileError, load_key_file
+
+    path = _beside(sec["key_file"], base)
+    try:
+        ring = load_key_file(path)
+        for node in nodes:
+            ring.get(node, "host_to_drive")
+    except KeyFileError as e:
+        raise ConfigError(file, "security.key_file", str(e)) from None
+    sec["key_file"] = str(path.resolve())
+    if sec["state_dir"] is not None:
+        state = _beside(sec["state_dir"], base)
+        if not state.is_dir():
+            raise ConfigError(file, "security.state_dir", f"{state} is not a directory")
+        sec["state_dir"] = str(state.resolve())
+    return sec

@@ -16,6 +16,7 @@ import can
 from hil.config import axis_view
 from hil.host.axis import Host, HostResult, NotABenchDrive
 from hil.host.link import DriveLost
+from hil.host.secure import make_host
 from hil.protocol import codec as P
 
 log = logging.getLogger("hil.host")
@@ -35,7 +36,7 @@ class Hosts:
         self.bus = bus
         self.recorder = recorder
         self.hosts: dict[int, Host] = hosts if hosts is not None else {
-            a["node_id"]: Host(axis_view(bench, a["node_id"]), bus, recorder=recorder) for a in bench["axes"]}
+            a["node_id"]: make_host(axis_view(bench, a["node_id"]), bus, recorder=recorder) for a in bench["axes"]}
         self.earlier: dict[int, list[dict]] = {}   # node -> the summaries of its hosts before a drive restart
         self.restarts: list[dict] = []     # each drive that fell silent and came back (wall times, s)
         self.lost: dict[int, str] = {}     # node -> why it left the run (no heartbeat, silent, no windows)
@@ -85,7 +86,7 @@ class Hosts:
         the summary, the gains numbering goes on (each (node, gains seq) stays one in the record)."""
         old = self.hosts[node]
         self.earlier.setdefault(node, []).append(old.summary())
-        new = Host(old.bench, self.bus, recorder=self.recorder)
+        new = make_host(old.bench, self.bus, recorder=self.recorder, previous=old)
         new.gains_seq = old.gains_seq
         self.hosts[node] = new
         self.restarts.append({"node": node, "lost_at": since, "back_at": time.time()})
@@ -172,6 +173,7 @@ class Hosts:
         entry per node) and `lost_nodes`."""
         per = {node: self._merged(node) for node in self.hosts}
         axes = [{"node_id": node, **{k: s[k] for k in AXIS_KEYS},
+                 **({"security": s["security"]} if "security" in s else {}),
                  **({"lost": self.lost[node]} if node in self.lost else {})} for node, s in per.items()]
         if len(self.bench["axes"]) == 1 and per:
             return {**next(iter(per.values())), "axes": axes, **self._restarts()}

@@ -74,9 +74,12 @@ def reap(drive, drive_out: dict | None) -> dict | None:
 
 
 def axis_drive_figures(summary: dict) -> dict:
-    """One emulated axis's own counters and outcome (several axes: each entry's `drive`)."""
+    """One emulated axis's own counters and outcome (several axes: each entry's `drive`), its
+    security counts among them (security.mode cmac: verified, mac_fail, freshness_fail, malformed,
+    unpaired, alarm, ...)."""
     return {k: summary.get(k) for k in ("ise", "fallback", "fallback_step", "rejected", "unpaired_gains",
-                                        "stale_gains", "repeated_answers", "lockstep_syncs", "deadline_misses")}
+                                        "stale_gains", "repeated_answers", "lockstep_syncs", "deadline_misses",
+                                        "security")}
 
 
 def drive_figures(summary: dict) -> dict:
