@@ -123,24 +123,21 @@ class FrameHandler:
         self._window_answered(f, int(f.signals["Ans_Window_Seq"]))
 
     def _on_answer_fd_auth(self, f: P.Frame) -> None:
-        """Answer_FD with its freshness value and tag: with security.mode cmac its gains go to the
-        gate and it answers the window only when it verifies; with mode none it is an Answer_FD."""
+        """Answer_FD with its freshness value and tag: its gains go to the gate, and it answers the
+        window, only when it verifies. (Security frames reach a drive with security.mode none
+        only from a host configured otherwise: counted, never acted on.)"""
         d = self.drive
-        s = f.signals
         if d.security is None:
-            if not s["Sec_Keep_Gains"]:
-                d.gate.on_answer(P.Frame(f.name, f.node, {"Ans_Keep_Gains": 0, "Ans_Gains_Seq": s["Sec_Gains_Seq"],
-                                                          "Ans_Kp": s["Sec_Kp"], "Ans_Ki": s["Sec_Ki"]}, f.raw))
-        elif not d.security.on_fd_answer(f):
-            return
-        self._window_answered(f, int(s["Sec_Window_Seq"]))
+            d.counters["security_ignored"] += 1
+        elif d.security.on_fd_answer(f):
+            self._window_answered(f, int(f.signals["Sec_Window_Seq"]))
 
     def _on_gains_auth(self, f: P.Frame) -> None:
         d = self.drive
         if d.security is not None:
             d.security.on_auth(f)
         else:
-            d.counters["security_ignored"] += 1   # (a cmac host, a drive with security.mode none)
+            d.counters["security_ignored"] += 1
 
     def _on_freshness_sync(self, f: P.Frame) -> None:
         d = self.drive

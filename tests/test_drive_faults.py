@@ -37,9 +37,12 @@ STD = {0x01: "Heartbeat", 0x02: "Estop", 0x07: "Set_Axis_State", 0x09: "Get_Enco
        0x1F: "Bench_Drive"}
 EXT = {0x1FA00000: "Exact_Sample", 0x1FA00001: "Exact_Metrics", 0x1FA00002: "Exact_Gains",
        0x1FA00003: "Lockstep_Sync", 0x1FA00004: "Lockstep_Await", 0x1FA00005: "Capture_FD",
-       0x1FA00006: "Answer_FD"}
+       0x1FA00006: "Answer_FD", 0x1FA00007: "Gains_Auth", 0x1FA00008: "Freshness_Sync", 0x1FA00009: "Sync_Request",
+       0x1FA0000A: "Answer_FD_Auth"}
 LENGTH = {"Estop": 0, "Clear_Errors": 0, "Set_Axis_State": 8, "Set_Input_Vel": 8, "Set_Vel_Gains": 8,
-          "Bench_Host": 8, "Exact_Gains": 16, "Lockstep_Sync": 8, "Answer_FD": 24}
+          "Bench_Host": 8, "Exact_Gains": 16, "Lockstep_Sync": 8, "Answer_FD": 24, "Gains_Auth": 8,
+          "Freshness_Sync": 8, "Answer_FD_Auth": 48}
+SECURITY_ONLY = {"Gains_Auth", "Freshness_Sync", "Answer_FD_Auth"}   # taken only with security.mode cmac
 HOST_SENT = set(LENGTH)
 REQUESTS = {"Get_Iq", "Get_Encoder_Estimates"}   # remote requests the drive answers
 KP, KI = (0.0, 200.0), (0.0, 200.0)              # the drive's default limits (DRIVE_LIMITS)
@@ -65,6 +68,8 @@ def expected(m: can.Message):
     data = bytes(m.data)
     if len(data) != LENGTH[name]:
         return (P.WRONG_LENGTH, rid)
+    if name in SECURITY_ONLY:
+        return None                                   # security.mode none: counted, never acted on
     if name == "Answer_FD" and data[2] & 1:
         return None                                   # Keep_Gains: a Cycle_Done (the real-time rig waits for nobody)
     if name in ("Set_Vel_Gains", "Exact_Gains", "Answer_FD"):
@@ -299,7 +304,7 @@ def test_unknown_ids_are_counted_and_others_ignored():
     r = Rig()
     try:
         unknown = [_msg(0x003), _msg(0x010, b"\0" * 8), _msg(0x01C, b"\0" * 8), _msg(0x00000005, b"", ext=True),
-                   _msg(0x1FA00007, b"\0" * 8, ext=True, fd=True)]
+                   _msg(0x1FA0001F, b"\0" * 8, ext=True, fd=True)]
         others = [_msg(1 << 5 | 0x1B, struct.pack("<ff", math.nan, 0.0)), _msg(63 << 5 | 0x03),
                   _msg(0x1FA00000 | 2 << 5, b"\0" * 64, ext=True, fd=True)]
         r.fire(unknown + others, via_bus=True)

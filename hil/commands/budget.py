@@ -10,7 +10,10 @@ CAN FD link (link.frames: fd) the window is two 64-byte Capture_FD frames carryi
 acknowledgement and the answer one Answer_FD; --fd prices a classic config that way (with
 --data-bitrate for the data phase). A config with several axes is priced per axis and in
 total, classic and CAN FD side by side, with each axis's answer latency (its own frames, the
-host allowance, and the lower node ids' frames that win the bus ahead of it).
+host allowance, and the lower node ids' frames that win the bus ahead of it). With
+security.mode cmac the load counts the authenticated answer (Gains_Auth in place of Gains_Seq,
+or Answer_FD_Auth) and the periodic sync; the latency stays the unauthenticated answer's (the
+schedule does not change with the mode: docs/protocol.md).
 """
 
 from __future__ import annotations
@@ -38,7 +41,8 @@ def price(bench: dict) -> dict:
     axes, messages, total = [], {}, 0.0
     for a in bench["axes"]:
         tuner = a["run"]["tuner"]
-        table = load_table(axis_traffic(link, tuner), tuner["period_s"], link["bitrate"], link["data_bitrate"])
+        table = load_table(axis_traffic(link, tuner, bench.get("security")), tuner["period_s"], link["bitrate"],
+                           link["data_bitrate"])
         n1 = round(tuner["window_s"] / tuner["dt_s"]) + 1
         latency = answer_latency_s(link, n1, a["contention_s"])
         axes.append({"node_id": a["node_id"], "load_pct": table["total_load_pct"],
@@ -50,6 +54,7 @@ def price(bench: dict) -> dict:
             m["frames_per_s"] += row["frames_per_s"]
             m["load_pct"] += row["load_pct"]
     return {"messages": messages, "axes": axes, "total_load_pct": total, "bitrate": link["bitrate"],
+            "security": (bench.get("security") or {}).get("mode", "none"),
             "data_bitrate": link["data_bitrate"], "frames": link["frames"],
             "period_s": bench["axes"][0]["run"]["tuner"]["period_s"]}
 
@@ -74,7 +79,8 @@ def run(args: argparse.Namespace) -> int:
     for name, r in out["messages"].items():
         lines.append(f"{name:42s} {r['frames_per_s']:9.1f} {r['frame_us']:9.1f} {r['load_pct']:7.2f}")
     lines.append(f"{'total':42s} {'':9s} {'':9s} {out['total_load_pct']:7.2f}   at {out['bitrate'] / 1e6:g} Mbit/s"
-                 + (f", data {dbr / 1e6:g} Mbit/s" if out["frames"] == "fd" and dbr else "") + f" ({out['frames']})")
+                 + (f", data {dbr / 1e6:g} Mbit/s" if out["frames"] == "fd" and dbr else "")
+                 + f" ({out['frames']}{', security cmac' if out['security'] == 'cmac' else ''})")
     if len(out["axes"]) > 1:
         alt = out["other"]
         lines.append(f"{'node':>4s} {'offset ms':>9s} {'load %':>7s} {'latency ms':>10s} {'of it others':>12s}"

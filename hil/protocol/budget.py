@@ -74,14 +74,19 @@ def window_frames_spec(link: dict, window_samples: int) -> list[tuple[int, bool,
     return [(8, False, False)] * (window_samples + 2)
 
 
-def answer_frames_spec(link: dict) -> list[tuple[int, bool, bool]]:
+def answer_frames_spec(link: dict, authenticated: bool = False) -> list[tuple[int, bool, bool]]:
     """(bytes, extended, fd) of each frame of the host's answer: Answer_FD on a CAN FD link, else
-    Gains_Seq, the gains (Set_Vel_Gains, or Exact_Gains with quantisation off) and Cycle_Done."""
+    Gains_Seq, the gains (Set_Vel_Gains, or Exact_Gains with quantisation off) and Cycle_Done.
+    authenticated (security.mode cmac): Answer_FD_Auth (48 bytes), or a 29-bit Gains_Auth in
+    place of Gains_Seq. The schedule (answer_latency_s, the axes' contention) prices the answer
+    unauthenticated whatever the mode, so that authentication leaves a lockstep run unchanged:
+    the authenticated answer's extra bus time comes out of link.host_allowance_s (docs/protocol.md);
+    the load (axis_traffic) prices the frames sent."""
     if _fd(link):
-        return [(24, True, True)]
+        return [(48 if authenticated else 24, True, True)]
     if link["quantization"] == "exact":
-        return [(8, False, False), (16, True, True), (8, False, False)]
-    return [(8, False, False)] * 3
+        return [(8, authenticated, False), (16, True, True), (8, False, False)]
+    return [(8, authenticated, False), (8, False, False), (8, False, False)]
 
 
 def frames_time_s(link: dict, spec: list[tuple[int, bool, bool]]) -> float:
@@ -104,13 +109,15 @@ def answer_latency_steps(link: dict, window_samples: int, dt: float, contention_
     return math.ceil(answer_latency_s(link, window_samples, contention_s) / dt - 1e-9)
 
 
-def axis_traffic(link: dict, tuner: dict) -> dict[str, tuple[float, int, bool, bool]]:
+def axis_traffic(link: dict, tuner: dict, security: dict | None = None) -> dict[str, tuple[float, int, bool, bool]]:
     """Frames of one axis per tuning period: {message: (count, bytes, extended, fd)}, count as
-    frames of that size (the window and the answer as their frames at the link's settings)."""
+    frames of that size (the window and the answer as their frames at the link's settings; with
+    security.mode cmac the authenticated answer and, on classic CAN, the periodic sync)."""
     period = tuner["period_s"]
     n1 = round(tuner["window_s"] / tuner["dt_s"]) + 1
+    auth = (security or {}).get("mode") == "cmac"
     per: dict[str, tuple[float, int, bool, bool]] = {}
-    for name, spec in (("Capture window", window_frames_spec(link, n1)), ("Answer", answer_frames_spec(link))):
+    for name, spec in (("Capture window", window_frames_spec(link, n1)), ("Answer", answer_frames_spec(link, auth))):
         for n, ext, fd in sorted(set(spec)):
             kind = f"{'FD' if fd else 'classic'} {n} B{', 29-bit' if ext else ''}"
             per[f"{name} ({kind})"] = (spec.count((n, ext, fd)), n, ext, fd)
@@ -120,6 +127,8 @@ def axis_traffic(link: dict, tuner: dict) -> dict[str, tuple[float, int, bool, b
                                             8, False, False)
     per["Host_Heartbeat"] = (period / link["host_heartbeat_period_s"], 8, False, False)
     per["Metrics"] = (1 / link["metrics_every"], 8, False, False)
+    if auth and not _fd(link):   # a Freshness_Sync and its Gains_Auth every sync_period_s
+        per["Freshness_Sync + Gains_Auth"] = (2 * period / security["sync_period_s"], 8, True, False)
     return per
 
 
