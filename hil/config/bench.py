@@ -65,7 +65,8 @@ def load_bench(path: str | os.PathLike, sets: list[str] | tuple = (), seed: int 
     faults = FAULTS.check(raw.get("faults"), "faults", file)
     if faults["seed"] is None:
         faults["seed"] = axes[0]["run"]["seed"]
-    security = security_section(raw.get("security"), p.parent, file, [a["node_id"] for a in axes])
+    security = security_section(raw.get("security"), p.parent, file,   # (keys for the axes run: --nodes)
+                                [a["node_id"] for a in axes if nodes is None or a["node_id"] in nodes])
     bench = {"bus": bus, "time_mode": mode, "link": link, "drive": drive, "realtime": realtime, "faults": faults,
              "security": security,
              "sources": {"bench": file, "bus": bus_source, **axes[0]["run"]["sources"]}}

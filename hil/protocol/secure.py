@@ -95,3 +95,22 @@ def fd_answer_parts(data: bytes) -> tuple[int, bytes, bytes]:
     """(freshness value, covered bytes, tag) of an Answer_FD_Auth frame's 48 data bytes."""
     counter, epoch = _U32X2.unpack_from(data, 24)
     return epoch << 32 | counter, bytes(data[:FD_COVERED_BYTES]), bytes(data[FD_COVERED_BYTES:FD_COVERED_BYTES + 8])
+
+
+def arms(f) -> int | None:
+    """The gains number a decoded frame gives the gains frame after it: a Gains_Seq's, or a
+    Gains_Auth's (from its freshness bits); None for any other frame."""
+    if f.name == "Gains_Auth":
+        return gains_number(int(f.signals["Auth_Freshness"]))
+    if f.name == "Bench_Host" and f.signals.get("Host_Mux") == 1:   # (codec.HOST_GAINS_SEQ)
+        return int(f.signals["Gains_Seq"])
+    return None
+
+
+def answer_gains(f) -> tuple[int, float, float] | None:
+    """(gains number, kp, ki) of a decoded Answer_FD or Answer_FD_Auth, None when it keeps the gains."""
+    s = f.signals
+    p = "Ans_" if f.name == "Answer_FD" else "Sec_"
+    if int(s[p + "Keep_Gains"]) == 1:
+        return None
+    return int(s[p + "Gains_Seq"]), s[p + "Kp"], s[p + "Ki"]

@@ -19,6 +19,7 @@ from collections import defaultdict
 
 from hil.host.axis import modelled_latency_steps
 from hil.protocol import codec as P
+from hil.protocol import secure as S
 from hil.record.audit import _ack_of, _Decoder, _msg, _nodes_of, f32
 from hil.record.reader import Log
 
@@ -40,15 +41,15 @@ def _host_frames(log: Log, nodes: list[int] | None) -> tuple[dict, dict]:
             continue
         if f is None:
             continue
-        s, key = f.signals, None
+        key = None
         if rec.get("direction") == "tx":
-            if f.name == "Bench_Host" and s.get("Host_Mux") == P.HOST_GAINS_SEQ:
-                armed[f.node] = int(s["Gains_Seq"])
+            if S.arms(f) is not None:     # a Gains_Seq, or a Gains_Auth (security.mode cmac)
+                armed[f.node] = S.arms(f)
                 key = (f.node, armed[f.node])
             elif f.name in ("Set_Vel_Gains", "Exact_Gains") and f.node in armed:
                 key = (f.node, armed.pop(f.node))
-            elif f.name == "Answer_FD" and int(s["Ans_Keep_Gains"]) != 1:
-                key = (f.node, int(s["Ans_Gains_Seq"]))
+            elif f.name in ("Answer_FD", "Answer_FD_Auth") and S.answer_gains(f) is not None:
+                key = (f.node, S.answer_gains(f)[0])
             if key is not None:
                 frames_of[key].append((m.arbitration_id, bytes(m.data).hex()))
         else:

@@ -1,9 +1,9 @@
 """Check a run record with nothing but the record.
 
 - frame counters contiguous in each direction (a deleted frame leaves a gap);
-- every Set_Vel_Gains (or Exact_Gains, or on CAN FD an Answer_FD with new gains: kp, ki and number
-  Ans_Kp, Ans_Ki, Ans_Gains_Seq) acknowledged by a Gains_Ack of its sequence number, or by the
-  acknowledgement a Capture_FD part 0 carries (Fd_Ack_Seq);
+- every Set_Vel_Gains (or Exact_Gains, or on CAN FD an Answer_FD or Answer_FD_Auth with new gains:
+  kp, ki and number), numbered by its Gains_Seq (or Gains_Auth), acknowledged by a Gains_Ack of its
+  sequence number, or by the acknowledgement a Capture_FD part 0 carries (Fd_Ack_Seq);
 - deadlines: each set of gains took effect within one tuning period of its window;
 - no gains outside the drive's bounds were applied;
 - each gains frame carries what the tuner decided (an altered payload differs);
@@ -39,6 +39,7 @@ from collections import Counter
 import can
 
 from hil.protocol import codec as P
+from hil.protocol import secure as S
 from hil.protocol.budget import frame_time_s
 from hil.record.reader import Log
 
@@ -216,8 +217,8 @@ def audit(log: Log) -> dict:
                          node)
             continue
         s = f.signals
-        if f.name == "Bench_Host" and s.get("Host_Mux") == P.HOST_GAINS_SEQ:
-            armed[node] = (int(s["Gains_Seq"]), (m.arbitration_id, bytes(m.data).hex()))
+        if S.arms(f) is not None:     # a Gains_Seq, or a Gains_Auth (security.mode cmac)
+            armed[node] = (S.arms(f), (m.arbitration_id, bytes(m.data).hex()))
         elif f.name in ("Set_Vel_Gains", "Exact_Gains"):
             seq, armed_frame = armed.pop(node, (None, None))
             if seq is None:
@@ -228,13 +229,14 @@ def audit(log: Log) -> dict:
             sets[node, seq] = (s["X_Kp" if exact else "Vel_Gain"], s["X_Ki" if exact else "Vel_Integrator_Gain"],
                                counter, exact, f.name)
             set_pos[node, seq] = pos
-        elif f.name == "Answer_FD":
-            if int(s["Ans_Keep_Gains"]) == 1:   # no new gains: its number and gains mean nothing
+        elif f.name in ("Answer_FD", "Answer_FD_Auth"):
+            answer = S.answer_gains(f)
+            if answer is None:   # no new gains: its number and gains mean nothing
                 continue
-            seq = int(s["Ans_Gains_Seq"])
+            seq = answer[0]
             pair_frames[node, seq] = [(m.arbitration_id, bytes(m.data).hex())]
             next_seq[node] = (seq + 1) & 0xFFFF
-            sets[node, seq] = (s["Ans_Kp"], s["Ans_Ki"], counter, exact_fd, f.name)
+            sets[node, seq] = (*answer[1:], counter, exact_fd, f.name)
             set_pos[node, seq] = pos
         elif f.name == "Bench_Drive" and s.get("Drive_Mux") == P.MUX_METRICS:
             last_ise = last_wire_ise = float(s["ISE"])
