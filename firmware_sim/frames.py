@@ -154,7 +154,7 @@ class FrameHandler:
             if d.security is None:
                 d.gate.arm(f)
             else:   # (numbers mean nothing under authentication: the freshness value orders the gains)
-                d.counters["security_ignored"] += 1
+                d.security.fail("unpaired", f.raw, "a Gains_Seq: under authentication it pairs with nothing")
         elif mux == P.HOST_OPEN_LOOP:
             v = s["Open_Loop_Voltage"]
             u_limit = d.runner.plant.u_limit   # inf for an unsaturated source

@@ -2,7 +2,8 @@
 
 Frames as the drive received and sent them (/can/frames, the drive's directions: rx is the
 host's), every gains decision with its sample (/drive/gains: applied, or refused and why), the
-watchdog (/drive/events: fallback, cleared), a decimated truth trace (/plant/trace: speed,
+verdict on each authenticated frame (/drive/security, security.mode cmac), the watchdog and the
+intrusion alarm (/drive/events: fallback, cleared, intrusion_alarm), a decimated truth trace (/plant/trace: speed,
 reference, currents, voltage every `every_s`), the config and the drives' summary. Written by
 hil.record's writer process, off the drive's loop. `hil audit HOST.mcap --against DRIVE.mcap`
 checks the host's record against it.
@@ -17,12 +18,14 @@ import numpy as np
 
 from firmware_sim.plant import TRACE_COLUMNS
 from hil.protocol import codec as P
+from hil.protocol.secure import ACK_HELD
 from hil.record.writer import Recorder
 
 TRUTH_EVERY_S = 1e-3      # the truth trace's default sample spacing (s): 1 kHz
 TRUTH_ROWS = 100          # rows per /plant/trace message (0.1 s at 1 kHz)
 ACK_NAMES = {0: "applied", P.ACK_NOT_RUNNING: "refused: not running (watchdog fallback)",
-             P.ACK_OUT_OF_BOUNDS: "refused: out of bounds", P.ACK_NOT_FINITE: "refused: not finite"}
+             P.ACK_OUT_OF_BOUNDS: "refused: out of bounds", P.ACK_NOT_FINITE: "refused: not finite",
+             ACK_HELD: "refused: held by the intrusion alarm"}
 
 
 class DriveRecord:
@@ -50,6 +53,18 @@ class DriveRecord:
                                         "outcome": ACK_NAMES.get(result, f"refused: code {result}"),
                                         "sample": k, "t": k * drive.dt,
                                         **({"kp": kp, "ki": ki} if kp is not None else {})})
+        self.rec.flush()
+
+    def security(self, drive, verdict: str, frame, why: str = "", auth: bytes | None = None,
+                 value: int | None = None) -> None:
+        """A verdict of firmware_sim.security on an authenticated frame at the drive's current sample."""
+        k = drive.runner.k
+        self.rec.message("/drive/security", {"node": drive.codec.node, "verdict": verdict, "id": frame.arbitration_id,
+                                             "data": bytes(frame.data).hex(), "sample": k, "t": k * drive.dt,
+                                             **({"auth": auth.hex()} if auth is not None else {}),
+                                             **({"epoch": value >> 32, "counter": value & 0xFFFFFFFF}
+                                                if value is not None else {}),
+                                             **({"why": why} if why else {})})
         self.rec.flush()
 
     def event(self, drive, kind: str, **detail) -> None:

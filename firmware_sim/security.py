@@ -14,11 +14,15 @@ between an authenticator and its gains frame does not cost the host its gains.
 
 CAN FD. Answer_FD_Auth carries its full value and a 64-bit tag: verified on its own.
 
-Every refused frame is counted once, by reason:
-- unpaired: a gains or sync frame with no authenticator left to try, or an authenticator that
-  leaves the armed list (pushed out, or older than one that verified) without having been tried;
-- freshness_fail / mac_fail: a data frame none of whose authenticators verified it, by what the
-  newest untried one failed (that authenticator is then spent: it is not counted again);
+Every frame refused is counted once, by reason (a forged pair is two frames: two counts; a
+verified pair counts once, in verified), whatever frames of others came between:
+- freshness_fail / mac_fail: a data frame none of the armed authenticators verified, by what the
+  newest one no frame had tried before failed; an authenticator that leaves the armed list (pushed
+  out, or older than one that verified) without having verified a frame, by what it failed when
+  a data frame first tried it;
+- unpaired: a data frame with no such authenticator to try (alone, or after authenticators that
+  other frames had tried already), an authenticator no data frame ever tried, a Gains_Seq (it
+  pairs with nothing under authentication), an Answer_FD with gains;
 - malformed: a gains-related frame of the wrong length or format (a remote frame, FD or 29-bit
   where the DBC has none), counted by hil.protocol's decode errors too.
 It is dropped (never raised), logged (the first LOG_FIRST, then one line per LOG_EVERY_S), and
@@ -72,7 +76,12 @@ class Armed:
 
     bits: int          # the freshness value's low 24 bits
     tag: bytes         # 5 bytes
-    spent: bool = False   # tried by a data frame that failed, and counted with it
+    frame: can.Message
+    reason: str | None = None   # what it failed when a data frame first tried it (None: none has)
+
+    @property
+    def raw(self) -> bytes:
+        return bytes(self.frame.data)
 
 
 class DriveSecurity:
@@ -123,9 +132,9 @@ class DriveSecurity:
         if not self._format_ok(f):
             return
         bits, tag = S.auth_of(f.signals)
-        self.armed.append(Armed(bits, tag))
+        self.armed.append(Armed(bits, tag, f.raw))
         if len(self.armed) > MAX_ARMED:
-            self._expire(self.armed.pop(0), f.raw)
+            self._expire(self.armed.pop(0))
 
     def on_gains(self, f: P.Frame, kp: float, ki: float) -> None:
         """Set_Vel_Gains or Exact_Gains: to the gate when it verifies, numbered by its value."""
@@ -152,6 +161,7 @@ class DriveSecurity:
             self.fail("mac_fail", f.raw, "Answer_FD_Auth tag does not verify")
             return False
         self._accept(value)
+        self._note("verified", f.raw, value=value)
         self.counts["verified"] += 1
         s = f.signals
         if not s["Sec_Keep_Gains"]:
@@ -170,7 +180,7 @@ class DriveSecurity:
         data = bytes(f.raw.data)
         message = S.DATA_ID[f.name]
         full = S.sync_value(f.signals) if f.name == "Freshness_Sync" else None
-        first_failure = None   # (authenticator, why) of the newest one not spent yet
+        first_failure = None   # (authenticator, reason) of the newest one no frame had tried
         for i in range(len(self.armed) - 1, -1, -1):
             a = self.armed[i]
             if full is None:
@@ -181,27 +191,29 @@ class DriveSecurity:
                     why = MAC        # (an authenticator for another value)
             if why is None and self.classic.verify(message, data, value, a.tag):
                 self._accept(value)
+                self._note("verified", f.raw, auth=a.raw, value=value)
                 for old in self.armed[:i]:
-                    self._expire(old, f.raw)
+                    self._expire(old)
                 del self.armed[:i + 1]
                 return value
-            if first_failure is None and not a.spent:
-                first_failure = (a, why or MAC)
+            reason = "freshness_fail" if why in (REPLAY, JUMP) else "mac_fail"
+            if first_failure is None and a.reason is None:
+                first_failure = (a, reason)
+            a.reason = a.reason or reason
         if first_failure is None:
             self.fail("unpaired", f.raw, f"{f.name} without an authenticator")
             return None
-        a, why = first_failure
-        a.spent = True
-        if why in (REPLAY, JUMP):
-            self.fail("freshness_fail", f.raw, f"{f.name}: freshness {why} (last accepted {self.receiver.last:#x})")
-        else:
-            self.fail("mac_fail", f.raw, f"{f.name}: the tag does not verify")
+        a, reason = first_failure
+        self.fail(reason, f.raw, f"{f.name}: " + (f"freshness (last accepted {self.receiver.last:#x})"
+                                                  if reason == "freshness_fail" else "the tag does not verify"),
+                  auth=a.raw)
         return None
 
-    def _expire(self, a: Armed, raw: can.Message) -> None:
-        """An authenticator leaves the armed list without having verified a frame."""
-        if not a.spent:
-            self.fail("unpaired", raw, "an authenticator no data frame verified with")
+    def _expire(self, a: Armed) -> None:
+        """An authenticator leaves the armed list without having verified a frame: counted by
+        what it failed when a frame tried it, unpaired when none did."""
+        self.fail(a.reason or "unpaired", a.frame, "an authenticator that verified no frame" if a.reason else
+                  "an authenticator no data frame followed")
 
     def _accept(self, value: int) -> None:
         """The last accepted value: persisted first (a drive's non-volatile memory), then kept."""
@@ -209,10 +221,18 @@ class DriveSecurity:
         self.receiver.accept(value)
 
     # ------------------------------------------------------------------ refusals
-    def fail(self, reason: str, frame: can.Message, why: str) -> None:
+    def _note(self, verdict: str, frame: can.Message, why: str = "", auth: bytes | None = None,
+              value: int | None = None) -> None:
+        """The verdict into the drive's record (firmware-sim --record), when it keeps one."""
+        rec = self.drive.recorder
+        if rec is not None and hasattr(rec, "security"):
+            rec.security(self.drive, verdict, frame, why, auth, value)
+
+    def fail(self, reason: str, frame: can.Message, why: str, auth: bytes | None = None) -> None:
         """Count, log (rate-limited), ask for a sync, and latch the alarm past the threshold."""
         d = self.drive
         self.counts[reason] += 1
+        self._note(reason, frame, why, auth)
         self._log(reason, frame, why)
         k = d.runner.k
         if not self.alarm:
@@ -233,6 +253,9 @@ class DriveSecurity:
         log.error("security: intrusion alarm at sample %d: more than %g refused frames in %g s (%s); holding "
                   "kp=%.4g ki=%.4g until the drive restarts", k, self.alarm_per_s, ALARM_WINDOW_S,
                   self._totals(), *d.runner.gains)
+        if d.recorder is not None:
+            d.recorder.event(d, "intrusion_alarm", why=self._totals(), kp=float(d.runner.gains[0]),
+                             ki=float(d.runner.gains[1]))
         d.send_heartbeat(encoder=False)
 
     def _log(self, reason: str, frame: can.Message, why: str) -> None:
@@ -260,10 +283,12 @@ class DriveSecurity:
     def summary(self) -> dict:
         """{verified, mac_fail, freshness_fail, malformed, unpaired, alarm} and the rest: syncs,
         held, sync_requests, the alarm's sample and the last accepted value (epoch, counter).
-        Authenticators still armed and never tried count as unpaired."""
-        pending = sum(not a.spent for a in self.armed)
+        Authenticators still armed count as they would leaving (by what they failed, or unpaired)."""
+        counts = dict(self.counts)
+        for a in self.armed:
+            counts[a.reason or "unpaired"] += 1
         epoch, counter = split(self.receiver.last)
-        return {"mode": "cmac", **self.counts, "unpaired": self.counts["unpaired"] + pending, "alarm": self.alarm,
+        return {"mode": "cmac", **counts, "alarm": self.alarm,
                 "alarm_sample": self.alarm_sample, "syncs": self.syncs, "held": self.held,
                 "sync_requests": self.sync_requests, "last_accepted": {"epoch": epoch, "counter": counter}}
 

@@ -50,7 +50,10 @@ def _decisions(drive_record: Path) -> list[tuple]:
             for g in read_log(drive_record).topic("/drive/gains")]
 
 
-@pytest.mark.parametrize("config,extra", [(CLASSIC, []), (CLASSIC, ["link.quantization=exact", "link.model_latency=false"]), (ARM6, [])],
+EXACT = ["link.quantization=exact", "link.model_latency=false"]
+
+
+@pytest.mark.parametrize("config,extra", [(CLASSIC, []), (CLASSIC, EXACT), (ARM6, [])],
                          ids=["classic", "classic-exact", "arm6-fd"])
 def test_cmac_gives_the_same_run_bit_for_bit(config, extra, keys, tmp_path):
     none, _rec_n, drive_n = _run(config, extra, tmp_path / "none")

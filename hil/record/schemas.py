@@ -181,11 +181,30 @@ DRIVE_GAINS = {
                    "kp": {"type": "number"}, "ki": {"type": "number"}},
 }
 
+DRIVE_SECURITY = {
+    "title": "hil.DriveSecurity",
+    "type": "object",
+    "description": "the drive's record (security.mode cmac): the verdict on an authenticated frame, at the drive's "
+                   "sample (firmware_sim.security)",
+    "properties": {"node": {"type": "integer"},
+                   "verdict": {"type": "string", "enum": ["verified", "mac_fail", "freshness_fail", "malformed",
+                                                          "unpaired"]},
+                   "id": {"type": "integer", "description": "arbitration id of the frame judged (a pair's data frame)"},
+                   "data": {"type": "string", "description": "its data bytes (hex)"},
+                   "auth": {"type": "string", "description": "the Gains_Auth it verified with or failed (hex)"},
+                   "epoch": {"type": "integer", "description": "verified: the freshness value's epoch"},
+                   "counter": {"type": "integer", "description": "verified: the freshness value's counter"},
+                   "why": {"type": "string"}, "sample": {"type": "integer"},
+                   "t": {"type": "number", "description": "simulated time (s)"}},
+}
+
 DRIVE_EVENT = {
     "title": "hil.DriveEvent",
     "type": "object",
-    "description": "the drive's record: a watchdog fallback or its clearing, at the drive's sample",
-    "properties": {"node": {"type": "integer"}, "kind": {"type": "string", "enum": ["fallback", "cleared"]},
+    "description": "the drive's record: a watchdog fallback or its clearing, or the intrusion alarm (security.mode "
+                   "cmac), at the drive's sample",
+    "properties": {"node": {"type": "integer"},
+                   "kind": {"type": "string", "enum": ["fallback", "cleared", "intrusion_alarm"]},
                    "sample": {"type": "integer"}, "t": {"type": "number", "description": "simulated time (s)"},
                    "why": {"type": "string"}, "kp": {"type": "number"}, "ki": {"type": "number"}},
 }
@@ -250,6 +269,7 @@ CHANNELS = {
     "/plant/trace": PLANT_TRACE,
     "/drive/gains": DRIVE_GAINS,
     "/drive/events": DRIVE_EVENT,
+    "/drive/security": DRIVE_SECURITY,
     "/plant/truth": PLANT_TRUTH,
     "/bus/load": BUS_LOAD,
     "/log": LOG,

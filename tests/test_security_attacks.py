@@ -1,0 +1,178 @@
+"""Attacks on authenticated gains with real processes (issue 25): a drive (firmware-sim) and its
+host (hil bench) over udp_multicast in a network namespace of this module's own, security.mode
+cmac, and beside them an attacker process (tests/attacker.py: python-can, the public DBC, and one
+stolen key of another node; none of the bench's code).
+
+- Lockstep, the attacker sending one unit after each capture window (unauthenticated gains,
+  random tags, another node's key, every bit of a sniffed pair flipped, a recorded log replayed
+  as recorded and backwards, splices): every unit is counted at the drive under the reason the
+  protocol gives it, no gain the attacker chose is applied, and the run is the one without an
+  attacker, bit for bit (ISE, every gains decision of the drive's own record).
+- Then a restarted drive (a new process, its last accepted value back from its state file) is
+  replayed the whole recorded log: all refused, the run unchanged again.
+- Real time, 10,000 random forgeries at 2,000 frames/s: each counted once, the intrusion alarm
+  latches, the gains applied are all the host's, and from the alarm on the drive holds them.
+
+Needs root and `ip netns` (skipped otherwise).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from collections import Counter
+from pathlib import Path
+
+import pytest
+import yaml
+from attacker import Model
+from helpers import HANG_S, stop
+from helpers import netns_popen as _popen
+from helpers import netns_run as _run
+
+from hil.record.reader import read_log
+from hil.security.keys import load_key_file, new_ring, write_key_file
+from hil.security.mac import Authenticator
+
+ROOT = Path(__file__).resolve().parents[1]
+BIN = Path(sys.executable).parent
+ATTACKER = ROOT / "tests" / "attacker.py"
+LOCKSTEP = "configs/bench/lockstep-netns.yaml"
+REALTIME = "configs/bench/realtime-netns.yaml"
+REASONS = ("mac_fail", "freshness_fail", "malformed", "unpaired")
+BUS = json.dumps(yaml.safe_load((ROOT / "configs/bus/netns-udp.yaml").read_text()))
+
+
+@pytest.fixture(scope="module")
+def keys(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("keys") / "keys.json"
+    write_key_file(path, new_ring([0, 1]))
+    return path
+
+
+def _bench(netns: str, config: str, sets: list[str], *args: str) -> dict:
+    cmd = [str(BIN / "hil"), "bench", "--config", config, "--spawn-drive", "--json", *args]
+    for s in sets:
+        cmd += ["--set", s]
+    r = _run(netns, *cmd)
+    assert r.returncode == 0, r.stderr
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+def _attacker(netns: str, plan: str, out: Path, *args: str):
+    return _popen(netns, sys.executable, str(ATTACKER), plan, BUS, str(out), *args)
+
+
+def _finish(p, out: Path) -> dict:
+    stdout, stderr = p.communicate(timeout=HANG_S)
+    assert p.returncode == 0, stderr
+    return json.loads(out.read_text())
+
+
+def _decisions(path: Path) -> list[tuple]:
+    return [(g["seq"], g["sample"], g["result"], g.get("kp"), g.get("ki"))
+            for g in read_log(path).topic("/drive/gains")]
+
+
+def _same_run(clean: dict, run: dict, clean_drive: Path, drive: Path) -> None:
+    assert run["done"] and run["cycles"] == clean["cycles"] == 1000
+    assert run["ise"] == clean["ise"] and run["ise_after_startup"] == clean["ise_after_startup"]
+    assert _decisions(drive) == _decisions(clean_drive)        # every gains decision: same seq, sample, gains
+
+
+def _counted(sec: dict, drive: Path, sent: dict, keys: Path) -> None:
+    """The drive's counts are what the protocol's rules give the frames as it received them (its
+    record's; the MAC checked with the drive's key), and each frame the attacker sent is among them
+    once (a copy of the host's own frame that came before the host's verifies in its place: then
+    the host's is the one counted)."""
+    ours = Counter((i, e, d) for i, e, d in sent["sent_frames"])
+    frames = [(r["id"], r["is_extended"], bytes(r["data"]).hex()) for r in read_log(drive).topic("/can/frames")
+              if r["direction"] == "rx"]
+    trace = []
+    for key in reversed(frames):     # (a replay comes after the host's frame it copies: the last ones are ours)
+        trace.append((*key, ours[key] > 0))
+        ours[key] -= ours[key] > 0
+    auth = Authenticator(load_key_file(keys).get(0, "host_to_drive"), 40)
+    model = Model(1 << 16, verify=auth.verify).run(trace[::-1])
+    want, counted_ours = model.totals()
+    got = {r: sec[r] for r in REASONS}
+    assert got == {r: want.get(r, 0) for r in REASONS}, (got, want)
+    assert counted_ours + model.ours_verified == sent["frames"] and not +ours, (counted_ours, model.ours_verified)
+
+
+def test_attacks_on_a_lockstep_run_are_counted_and_change_nothing(netns, keys, tmp_path):
+    sets = ["security.mode=cmac", f"security.key_file={keys}", "security.alarm_per_s=1e9", "scenario.duration_s=5"]
+    clean_drive = tmp_path / "clean.drive.mcap"
+    clean = _bench(netns, LOCKSTEP, sets, "--drive-record", str(clean_drive))
+    assert clean["drive"]["security"]["verified"] == 1000
+    assert all(clean["drive"]["security"][r] == 0 for r in REASONS)
+
+    other = load_key_file(keys).get(1, "host_to_drive").reveal().hex()     # another node's key, stolen
+    capture, out = tmp_path / "capture.log", tmp_path / "attack.json"
+    attacker = _attacker(netns, "lockstep", out, "--capture", str(capture), "--other-key", other)
+    try:
+        drive = tmp_path / "attacked.drive.mcap"
+        attacked = _bench(netns, LOCKSTEP, sets, "--drive-record", str(drive))
+        sent = _finish(attacker, out)
+    finally:
+        stop(attacker)
+    assert sent["units"]["bit_flip"] == 128 and sent["recorded"] >= 25 and sent["sent"] > 270
+    sec = attacked["drive"]["security"]
+    print(f"attacker: {sent['units']}, {sent['frames']} frames; counted {({r: sec[r] for r in REASONS})}")
+    _counted(sec, drive, sent, keys)
+    assert sum(sec[r] for r in REASONS) == sent["frames"]
+    assert sec["verified"] == 1000 and not sec["alarm"]
+    applied = {(kp, ki) for _s, _k, result, kp, ki in _decisions(drive) if result == 0}
+    assert not applied & {tuple(g) for g in sent["gains"]}   # no gain the attacker chose
+    _same_run(clean, attacked, clean_drive, drive)
+
+    # a new drive process (a restart: its last accepted value from its state file) and a new host
+    # (epoch raised), the first run's log replayed at them
+    out2 = tmp_path / "replay.json"
+    attacker = _attacker(netns, "replay", out2, "--capture", str(capture))
+    try:
+        drive2 = tmp_path / "replayed.drive.mcap"
+        replayed = _bench(netns, LOCKSTEP, sets, "--drive-record", str(drive2))
+        sent2 = _finish(attacker, out2)
+    finally:
+        stop(attacker)
+    assert sent2["sent"] == 2 * sent2["recorded"]
+    sec2 = replayed["drive"]["security"]
+    _counted(sec2, drive2, sent2, keys)
+    assert sec2["freshness_fail"] >= sent2["frames"] - 8     # (a rebuilt value may land in the window: the MAC then)
+    _same_run(clean, replayed, clean_drive, drive2)
+
+
+def test_a_flood_of_forgeries_latches_the_alarm_and_sets_no_gains(netns, keys, tmp_path):
+    out = tmp_path / "flood.json"
+    # (no SCHED_FIFO: the attacker needs a CPU too; a run long enough for the flood at its pace; no
+    # drive record: its writer does not keep up with a flood, and the drive would wait on it)
+    sets = ["security.mode=cmac", f"security.key_file={keys}", "scenario.duration_s=12", "realtime.drive=null",
+            "realtime.host=null"]
+    attacker = _attacker(netns, "flood", out)
+    try:
+        record = tmp_path / "host.mcap"
+        run = _bench(netns, REALTIME, sets, "--record", str(record))
+        sent = _finish(attacker, out)
+    finally:
+        stop(attacker)
+    sec = run["drive"]["security"]
+    assert sent["sent"] == sent["frames"] == 10_000
+    assert sum(sec[r] for r in REASONS) == 10_000          # each forgery counted once
+    # lone gains and syncs are unpaired (or fail the MAC against an authenticator of the host's in
+    # flight), random CAN FD answers fail the MAC (a random 64-bit value is above the last accepted)
+    assert sec["freshness_fail"] == sec["malformed"] == 0 and sec["mac_fail"] >= 2_500
+    assert sec["alarm"] and sec["held"] > 0 and sec["verified"] == run["cycles"]
+    # what verified is exactly the host's gains (one per cycle, every forgery refused), so every
+    # gains applied is the host's; the acknowledgements say so by number, and from the alarm on
+    # the host's gains are held
+    log = read_log(record)
+    sent_seqs = {c["gains_seq"] for c in log.topic("/tuner/cycles")}
+    acks = [f["signals"] for f in log.topic("/can/signals")
+            if f["message"] == "Bench_Drive" and f["signals"].get("Drive_Mux") == 13]
+    applied = [a["Ack_Seq"] for a in acks if a["Ack_Result"] == 0]
+    assert applied and all(seq in sent_seqs for seq in applied)
+    first_held = next(i for i, a in enumerate(acks) if a["Ack_Result"] == 4)
+    assert all(a["Ack_Result"] == 4 for a in acks[first_held:]) and len(acks) - first_held == sec["held"]
+    assert run["refused"] >= sec["held"]
+
