@@ -1,6 +1,8 @@
 """A stock CAN Simple client (no tuning host) against `firmware-sim` in real time over the netns
 bus: it sees an ODrive's own traffic (heartbeat, encoder estimates, answers to its requests) and
-none of the bench's extensions, which go out only once a host has spoken them.
+none of the bench's extensions, which go out only once a host has spoken them. Its Set_Vel_Gains
+are applied with security.mode none; with cmac it still reads the drive as well, and its gains
+are refused, each counted as unpaired (it has no authenticator to send).
 
 The client is written from ODrive's CAN Simple layout with struct, not from the project's DBC.
 """
@@ -25,7 +27,7 @@ STOCK_CLIENT = r'''
 import json, struct, sys, time
 import can
 
-NODE, SECONDS = 0, float(sys.argv[1])
+NODE, SECONDS, GAINS = 0, float(sys.argv[1]), int(sys.argv[3])
 bus = can.Bus(**json.loads(sys.argv[2]))
 def send(cmd, data=b"", rtr=False):
     bus.send(can.Message(arbitration_id=NODE << 5 | cmd, data=data, is_extended_id=False, is_remote_frame=rtr,
@@ -39,11 +41,15 @@ send(0x007, struct.pack("<I4x", 8))          # Set_Axis_State: CLOSED_LOOP_CONTR
 counts, mine, extended = {}, 0, 0
 t0 = time.monotonic()
 nxt, rtr_at = t0, [t0 + 1.0, t0 + 2.0, t0 + 3.0]
+gains_at = [t0 + 1.5 + 0.1 * i for i in range(GAINS)]
 while time.monotonic() - t0 < SECONDS:
     now = time.monotonic()
     if now >= nxt:
         send(0x00D, struct.pack("<ff", 12.0, 0.0))   # Set_Input_Vel: 12 rev/s
         nxt += 0.02
+    if gains_at and now >= gains_at[0]:
+        gains_at.pop(0)
+        send(0x01B, struct.pack("<ff", 60.0, 150.0))   # Set_Vel_Gains: vel gain, vel integrator gain
     if rtr_at and now >= rtr_at[0]:
         rtr_at.pop(0)
         send(0x009, rtr=True)                        # Get_Encoder_Estimates
@@ -55,7 +61,7 @@ while time.monotonic() - t0 < SECONDS:
         extended += 1
         continue
     node, cmd = m.arbitration_id >> 5, m.arbitration_id & 0x1F
-    if node == NODE and not m.is_remote_frame and cmd not in (0x007, 0x00D):   # (not our own frames' echo)
+    if node == NODE and not m.is_remote_frame and cmd not in (0x007, 0x00D, 0x01B):   # (not our own frames' echo)
         counts[str(cmd)] = counts.get(str(cmd), 0) + 1
 send(0x007, struct.pack("<I4x", 1))          # IDLE
 print(json.dumps({"counts": counts, "extended": extended, "seconds": SECONDS}), flush=True)
@@ -63,14 +69,20 @@ bus.shutdown()
 '''
 
 
-def test_a_stock_client_sees_only_odrive_traffic(netns, tmp_path):
+GAINS = 5
+
+
+def _stock_run(netns, tmp_path, *sets: str) -> tuple[Counter, dict]:
     import yaml
 
     bus = yaml.safe_load(Path("configs/bus/netns-udp.yaml").read_text())
     log = tmp_path / "drive.log"
-    drive = _popen(netns, str(BIN / "firmware-sim"), "--config", REALTIME, "--log", str(log),
-                   "--set", f"scenario.duration_s={SECONDS + 1.5}", "--set", "link.watchdog_timeout_s=0.5")
-    client = _popen(netns, sys.executable, "-c", STOCK_CLIENT, str(SECONDS), json.dumps(bus))
+    args = [str(BIN / "firmware-sim"), "--config", REALTIME, "--log", str(log),
+            "--set", f"scenario.duration_s={SECONDS + 1.5}", "--set", "link.watchdog_timeout_s=0.5"]
+    for s in sets:
+        args += ["--set", s]
+    drive = _popen(netns, *args)
+    client = _popen(netns, sys.executable, "-c", STOCK_CLIENT, str(SECONDS), json.dumps(bus), str(GAINS))
     try:
         out, err = client.communicate(timeout=HANG_S)
         wait_for_line(log, "done:")
@@ -91,3 +103,23 @@ def test_a_stock_client_sees_only_odrive_traffic(netns, tmp_path):
     print(f"stock client: {per_s:.0f} frames/s from the drive {dict(counts)}; drive behind the wall clock "
           f"{summary['realtime']['behind_ms']} ms, lag max {summary['realtime']['lag_ms']['max']} ms, "
           f"CPU {summary['cpu_pct']} %")
+    return counts, summary
+
+
+def test_a_stock_client_sees_only_odrive_traffic(netns, tmp_path):
+    _counts, summary = _stock_run(netns, tmp_path)
+    assert summary["final_gains"] == [60.0, 150.0] and summary["acks"] == GAINS    # its gains applied
+    assert summary["security"]["mode"] == "none"
+
+
+def test_a_stock_client_reads_a_cmac_drive_and_its_gains_are_refused(netns, tmp_path):
+    from hil.security.keys import new_ring, write_key_file
+
+    keys = tmp_path / "keys.json"
+    write_key_file(keys, new_ring([0]))
+    _counts, summary = _stock_run(netns, tmp_path, "security.mode=cmac", f"security.key_file={keys}")
+    sec = summary["security"]
+    assert sec["mode"] == "cmac" and sec["unpaired"] == GAINS                  # each refused, named unpaired
+    assert sec["verified"] == sec["mac_fail"] == sec["freshness_fail"] == sec["malformed"] == 0
+    assert not sec["alarm"] and summary["acks"] == 0 and summary["final_gains"] != [60.0, 150.0]
+    assert summary["withheld"] >= 1          # (its Sync_Request: an extension, never sent to a stock client)
