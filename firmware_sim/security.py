@@ -4,7 +4,8 @@ the gains gate.
 
 Classic CAN. A Gains_Auth frame (the low 24 bits of a freshness value and a 40-bit tag) arms the
 drive; a data frame after it (Set_Vel_Gains, Exact_Gains, Freshness_Sync) is tried against the
-authenticators armed since the last one that verified, newest first (at most MAX_ARMED of them):
+authenticators armed since the last one that verified, newest first (at most four; the rules are
+hil.security.pairing's, shared with the audit):
 the freshness value is rebuilt from the 24 bits (Freshness_Sync: its own full value), refused
 when at or below the last accepted one (a replay) or beyond security.freshness_window (a jump),
 and its MAC checked. The first that verifies pairs with the frame: the value is persisted
@@ -38,21 +39,20 @@ from __future__ import annotations
 import logging
 import time
 from collections import Counter, deque
-from dataclasses import dataclass
 from pathlib import Path
 
 import can
 
 from hil.protocol import codec as P
 from hil.protocol import secure as S
-from hil.security.freshness import JUMP, LOW_BITS_CLASSIC, MAC, REPLAY, Receiver, split
+from hil.security.freshness import LOW_BITS_CLASSIC, Receiver, split
 from hil.security.keys import load_key_file
 from hil.security.mac import TAG_BITS_CLASSIC, TAG_BITS_FD, Authenticator
+from hil.security.pairing import Pairing
 from hil.security.slots import SlotState
 
 log = logging.getLogger("firmware_sim")
 
-MAX_ARMED = 4            # authenticators tried against a data frame (a forgery's odds: 4 x 2^-40)
 REQUEST_EVERY_S = 0.1    # Sync_Request at most this often (s of the drive's clock)
 LOG_FIRST = 5            # refusals logged one by one, then
 LOG_EVERY_S = 1.0        # one line per this many wall-clock seconds
@@ -70,20 +70,6 @@ def state_path(security: dict, node: int) -> Path:
     return directory / f"{key_file.name}.host_to_drive.{node}.accepted.slots"
 
 
-@dataclass
-class Armed:
-    """An authenticator waiting for its data frame."""
-
-    bits: int          # the freshness value's low 24 bits
-    tag: bytes         # 5 bytes
-    frame: can.Message
-    reason: str | None = None   # what it failed when a data frame first tried it (None: none has)
-
-    @property
-    def raw(self) -> bytes:
-        return bytes(self.frame.data)
-
-
 class DriveSecurity:
     """One drive's verifier, counts, alarm and freshness state (module docstring)."""
 
@@ -94,6 +80,8 @@ class DriveSecurity:
         self.fd = Authenticator(key, TAG_BITS_FD)
         self.state = SlotState(state_path(security, drive.codec.node), key.fingerprint, security["state_fsync"])
         self.receiver = Receiver(LOW_BITS_CLASSIC, security["freshness_window"], last=self.state.last)
+        self.pairing = Pairing(self.receiver, self.classic, self._refused, accept=self.state.write)
+        self.initial_accepted = self.state.last      # (for the audit: hil audit --key-file)
         self.requests_syncs = drive.link["frames"] != "fd"   # (CAN FD: every answer carries its whole value)
         self.alarm_per_s = security["alarm_per_s"]
         self.counts = dict.fromkeys(("verified", *S.REASONS), 0)
@@ -102,7 +90,6 @@ class DriveSecurity:
         self.sync_requests = 0
         self.alarm = False
         self.alarm_sample: int | None = None
-        self.armed: list[Armed] = []
         self._recent: deque[int] = deque(maxlen=int(min(self.alarm_per_s, 1e7)) + 1)   # samples of refusals
         self._last_request: int | None = None
         self._logged = 0
@@ -132,9 +119,7 @@ class DriveSecurity:
         if not self._format_ok(f):
             return
         bits, tag = S.auth_of(f.signals)
-        self.armed.append(Armed(bits, tag, f.raw))
-        if len(self.armed) > MAX_ARMED:
-            self._expire(self.armed.pop(0))
+        self.pairing.auth(bits, tag, f.raw)
 
     def on_gains(self, f: P.Frame, kp: float, ki: float) -> None:
         """Set_Vel_Gains or Exact_Gains: to the gate when it verifies, numbered by its value."""
@@ -173,47 +158,30 @@ class DriveSecurity:
         self.fail("unpaired", f.raw, f"{f.name} gains carry no authenticator")
 
     def _paired(self, f: P.Frame) -> int | None:
-        """The freshness value a data frame verified with, against the armed authenticators; None
-        when it did not (counted)."""
+        """The freshness value a data frame verified with (hil.security.pairing); None when it
+        did not (counted)."""
         if not self._format_ok(f):
             return None
-        data = bytes(f.raw.data)
-        message = S.DATA_ID[f.name]
         full = S.sync_value(f.signals) if f.name == "Freshness_Sync" else None
-        first_failure = None   # (authenticator, reason) of the newest one no frame had tried
-        for i in range(len(self.armed) - 1, -1, -1):
-            a = self.armed[i]
-            if full is None:
-                value, why = self.receiver.check(a.bits)
-            else:
-                value, why = self.receiver.check(full, full=True)
-                if why is None and value & S.LOW_MASK != a.bits:
-                    why = MAC        # (an authenticator for another value)
-            if why is None and self.classic.verify(message, data, value, a.tag):
-                self._accept(value)
-                self._note("verified", f.raw, auth=a.raw, value=value)
-                for old in self.armed[:i]:
-                    self._expire(old)
-                del self.armed[:i + 1]
-                return value
-            reason = "freshness_fail" if why in (REPLAY, JUMP) else "mac_fail"
-            if first_failure is None and a.reason is None:
-                first_failure = (a, reason)
-            a.reason = a.reason or reason
-        if first_failure is None:
-            self.fail("unpaired", f.raw, f"{f.name} without an authenticator")
+        got = self.pairing.data(S.DATA_ID[f.name], bytes(f.raw.data), f.raw, full)
+        if got is None:
             return None
-        a, reason = first_failure
-        self.fail(reason, f.raw, f"{f.name}: " + (f"freshness (last accepted {self.receiver.last:#x})"
-                                                  if reason == "freshness_fail" else "the tag does not verify"),
-                  auth=a.raw)
-        return None
+        value, auth = got
+        self._note("verified", f.raw, auth=bytes(auth.data), value=value)
+        return value
 
-    def _expire(self, a: Armed) -> None:
-        """An authenticator leaves the armed list without having verified a frame: counted by
-        what it failed when a frame tried it, unpaired when none did."""
-        self.fail(a.reason or "unpaired", a.frame, "an authenticator that verified no frame" if a.reason else
-                  "an authenticator no data frame followed")
+    def _refused(self, reason: str, frame: can.Message, auth: can.Message | None) -> None:
+        """A verdict of the pairing: why, for the log."""
+        if frame.arbitration_id & P.CMD_MASK == P.layout("Gains_Auth").frame_id & P.CMD_MASK and frame.is_extended_id:
+            why = "an authenticator that verified no frame" if reason != "unpaired" else \
+                "an authenticator no data frame followed"
+        elif reason == "unpaired":
+            why = "a data frame without an authenticator"
+        elif reason == "freshness_fail":
+            why = f"freshness: a replay or a jump (last accepted {self.receiver.last:#x})"
+        else:
+            why = "the tag does not verify"
+        self.fail(reason, frame, why, auth=None if auth is None else bytes(auth.data))
 
     def _accept(self, value: int) -> None:
         """The last accepted value: persisted first (a drive's non-volatile memory), then kept."""
@@ -285,12 +253,14 @@ class DriveSecurity:
         held, sync_requests, the alarm's sample and the last accepted value (epoch, counter).
         Authenticators still armed count as they would leaving (by what they failed, or unpaired)."""
         counts = dict(self.counts)
-        for a in self.armed:
-            counts[a.reason or "unpaired"] += 1
+        for reason, _frame in self.pairing.pending():
+            counts[reason] += 1
         epoch, counter = split(self.receiver.last)
+        e0, c0 = split(self.initial_accepted)
         return {"mode": "cmac", **counts, "alarm": self.alarm,
                 "alarm_sample": self.alarm_sample, "syncs": self.syncs, "held": self.held,
-                "sync_requests": self.sync_requests, "last_accepted": {"epoch": epoch, "counter": counter}}
+                "sync_requests": self.sync_requests, "last_accepted": {"epoch": epoch, "counter": counter},
+                "initial_accepted": {"epoch": e0, "counter": c0}}
 
     def close(self) -> None:
         self.state.close()

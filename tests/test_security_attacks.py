@@ -31,6 +31,7 @@ from helpers import netns_popen as _popen
 from helpers import netns_run as _run
 
 from hil.record.reader import read_log
+from hil.record.reverify import reverify
 from hil.security.keys import load_key_file, new_ring, write_key_file
 from hil.security.mac import Authenticator
 
@@ -125,6 +126,9 @@ def test_attacks_on_a_lockstep_run_are_counted_and_change_nothing(netns, keys, t
     applied = {(kp, ki) for _s, _k, result, kp, ki in _decisions(drive) if result == 0}
     assert not applied & {tuple(g) for g in sent["gains"]}   # no gain the attacker chose
     _same_run(clean, attacked, clean_drive, drive)
+    # hil audit --key-file: the drive's record, attacker's frames and all, verifies again to the same verdicts
+    again = reverify(read_log(drive), load_key_file(keys))
+    assert again["ok"] and again["verified"] == 1000 and sum(again[r] for r in REASONS) == sent["frames"]
 
     # a new drive process (a restart: its last accepted value from its state file) and a new host
     # (epoch raised), the first run's log replayed at them
@@ -141,6 +145,7 @@ def test_attacks_on_a_lockstep_run_are_counted_and_change_nothing(netns, keys, t
     _counted(sec2, drive2, sent2, keys)
     assert sec2["freshness_fail"] >= sent2["frames"] - 8     # (a rebuilt value may land in the window: the MAC then)
     _same_run(clean, replayed, clean_drive, drive2)
+    assert reverify(read_log(drive2), load_key_file(keys))["ok"]      # (from its restored value on)
 
 
 def test_a_flood_of_forgeries_latches_the_alarm_and_sets_no_gains(netns, keys, tmp_path):

@@ -19,6 +19,10 @@ file of one without footer.
 --drive-record; hil/record/against.py): every gains the host sent received and applied once, at
 the sample the host's record says, with its values, or named with its reason (lost to an injected
 fault, lost on the bus, refused, late). Its findings go under `against` in the JSON.
+--key-file F (security.mode cmac; hil/record/reverify.py) verifies every authenticated frame again
+with F's drive keys, by the drive's own rules, and names a frame that verified on the bus but not
+here, or the reverse (against the drive's verdicts in its own record; in the host's, against the
+gains the drive acknowledged). Its findings go under `security`.
 Exit 0 when ok (a cut record too, when consistent up to the cut; --strict: 1 for a cut record),
 1 when a check failed, 2 for a node the record has not (one line naming it).
 """
@@ -38,6 +42,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--strict", action="store_true", help="exit 1 for a record cut by a crash, however consistent")
     p.add_argument("--against", metavar="DRIVE.mcap",
                    help="check the record against the drive's own record (firmware-sim --record)")
+    p.add_argument("--key-file", metavar="F",
+                   help="security.mode cmac: verify every authenticated frame again with the drive keys of F, "
+                        "and name any that verified on the bus but not here, or the reverse")
     p.add_argument("--json", action="store_true", help="print one JSON object")
 
 
@@ -101,8 +108,18 @@ def run(args: argparse.Namespace) -> int:
 
         out["against"] = vs = against(read_log(args.log), read_log(args.against))
         extra = _against_lines(args.against, vs)
+    if args.key_file:
+        from hil.record.reverify import reverify
+        from hil.security.keys import load_key_file
+
+        out["security"] = sec = reverify(read_log(args.log), load_key_file(args.key_file))
+        extra += [f"security ({args.key_file}, against {sec['compared_with']}): {'ok' if sec['ok'] else 'FAILED'}: "
+                  f"{sec['verified']} gains verified, {sec['syncs']} syncs, " + ", ".join(f"{r} {sec[r]}" for r in
+                                                              ("mac_fail", "freshness_fail", "malformed", "unpaired")),
+                  *(f"  - {m}" for m in sec["mismatches"])]
+    ok = out["ok"] and (not args.against or out["against"]["ok"]) and (not args.key_file or out["security"]["ok"])
     emit(out, args.json, lines + _cut_lines(out) + _cut_off_lines(out) + extra)
-    return 0 if out["ok"] and (not args.against or out["against"]["ok"]) and not (args.strict and truncated) else 1
+    return 0 if ok and not (args.strict and truncated) else 1
 
 
 def _against_lines(path: str, vs: dict) -> list[str]:
