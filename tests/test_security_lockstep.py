@@ -91,3 +91,20 @@ def test_no_key_in_records_logs_or_json(keys, tmp_path, caplog):
     for k in secrets:
         assert k.hex() not in blob
         assert str(list(k)) not in blob and str(int.from_bytes(k, "little")) not in blob
+
+
+def test_an_epoch_used_up_stops_the_host_in_one_line(keys, tmp_path):
+    import shutil
+    import subprocess
+    import sys
+
+    mine = tmp_path / "keys.json"
+    shutil.copy(keys, mine)
+    Path(f"{mine}.host_to_drive.0.epoch").write_text('{"epoch": 4294967295}\n')
+    r = subprocess.run([str(Path(sys.executable).with_name("hil")), "bench", "--config", CLASSIC, "--spawn-drive",
+                        "--json", "--set", "security.mode=cmac", "--set", f"security.key_file={mine}",
+                        "--set", f"bus.channel=lock-{uuid.uuid4().hex[:8]}"],
+                       capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert r.returncode == 2 and r.stdout == ""
+    assert "all 2^32 epochs of this key are used; make new keys" in r.stderr.strip().splitlines()[-1]
+    assert "Traceback" not in r.stderr

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import logging
 import struct
+import time
 import uuid
 from pathlib import Path
 
@@ -548,3 +549,15 @@ def test_a_drive_with_security_off_ignores_authenticated_frames(keys):
         assert d.security is None and d.summary(0.0, False)["security"]["mode"] == "none"
     finally:
         bus.shutdown()
+
+
+def test_refusals_are_logged_rate_limited(rig, caplog):
+    caplog.set_level(logging.WARNING, logger="firmware_sim")
+    lone = P.Codec(0).encode("Set_Vel_Gains", {"Vel_Gain": 1.0, "Vel_Integrator_Gain": 1.0})
+    t0 = time.monotonic()
+    rig.send(*[lone] * 1000)
+    took = time.monotonic() - t0
+    lines = [r.getMessage() for r in caplog.records if r.getMessage().startswith("security:")]
+    assert rig.counts["unpaired"] == 1000
+    # the first five one by one, then at most a line a second (however long the thousand took)
+    assert 5 <= len(lines) <= 5 + int(took) + 1 and all("unpaired" in line for line in lines[:5])
