@@ -79,7 +79,7 @@ def axis_drive_figures(summary: dict) -> dict:
     unpaired, alarm, ...)."""
     return {k: summary.get(k) for k in ("ise", "fallback", "fallback_step", "rejected", "unpaired_gains",
                                         "stale_gains", "repeated_answers", "lockstep_syncs", "deadline_misses",
-                                        "security")}
+                                        "final_gains", "security")}
 
 
 def drive_figures(summary: dict) -> dict:
