@@ -86,17 +86,41 @@ def shape_factor(shape, t, i):
     return f
 
 
+@nb.njit(cache=True)
+def cos_sources(amp, omega):
+    """For each parameter i, the first parameter j <= i that drifts at the same omega (-1: i does not
+    drift): a step evaluates one cos per distinct frequency (DOC: 3 for 6 drifting parameters)."""
+    src = np.full(amp.shape[0], -1, dtype=np.int64)
+    for i in range(amp.shape[0]):
+        if amp[i] != 0.0:
+            src[i] = i
+            for j in range(i):
+                if amp[j] != 0.0 and omega[j] == omega[i]:
+                    src[i] = j
+                    break
+    return src
+
+
 @nb.njit(cache=True, inline="always")
-def drifted(p_nom, amp, omega, shape, t, i):
-    """Parameter i at time t (s): p * (1 + amp * cos(omega * t)) (eq. 33), times its steps and ramp
-    when shape[i, 0] is set (p itself, to the bit, when neither applies)."""
-    if amp[i] == 0.0:
-        v = p_nom[i]
-    else:
-        v = p_nom[i] * (1.0 + amp[i] * math.cos(omega[i] * t))
-    if shape[i, 0] != 0.0:
-        v *= shape_factor(shape, t, i)
-    return v
+def drifted_all(p_nom, amp, omega, shape, t, src, cs, p):
+    """Each parameter at time t (s) into p: p_nom * (1 + amp * cos(omega * t)) (eq. 33), times its
+    steps and ramp when shape[i, 0] is set (p_nom itself, to the bit, when neither applies); cos(omega
+    t) evaluated once per distinct omega (src: cos_sources; cs: scratch). Returns whether p changed."""
+    changed = False
+    for i in range(p.shape[0]):
+        j = src[i]
+        if j < 0:
+            v = p_nom[i]
+        else:
+            if j == i:
+                cs[i] = math.cos(omega[i] * t)
+            v = p_nom[i] * (1.0 + amp[i] * cs[j])
+        if shape[i, 0] != 0.0:
+            v *= shape_factor(shape, t, i)
+        if v != p[i]:
+            p[i] = v
+            changed = True
+    return changed
 
 
 @nb.njit(cache=True, inline="always")
@@ -148,10 +172,12 @@ def advance_bldc(x, k0, n, dt, p_nom, pole_pairs, gains, u_limit, ref_t, ref_v, 
     """
     kp, ki = gains[0], gains[1]
     alpha = 1.0 - math.exp(-CURRENT_BANDWIDTH * dt)   # the current loop's, on the nominal model th_n
-    p = np.empty(7)
+    p = np.full(7, np.nan)   # (NaN: the first step computes Theta whatever p is)
     th = np.empty(7)
     th_n = np.empty(7)
     bldc.theta_from_physical(p_nom, th_n)
+    src = cos_sources(drift_amp, drift_omega)
+    cs = np.empty(7)
     ise = ise0
     for j in range(n):
         k = k0 + j
@@ -177,11 +203,10 @@ def advance_bldc(x, k0, n, dt, p_nom, pole_pairs, gains, u_limit, ref_t, ref_v, 
         trace[j, 6] = x[1]
         trace[j, 7] = ref
         ise += dt * (ref - x[1]) ** 2
-        for i in range(7):
-            p[i] = drifted(p_nom, drift_amp, drift_omega, shape, t, i)
-        if scen[_LOAD_ON] <= t <= scen[_LOAD_OFF]:
-            p[6] += scen[_LOAD_TQ]
-        bldc.theta_from_physical(p, th)
+        # Theta of the parameters at t, recomputed only when one changed (the same values)
+        if drifted_all(p_nom, drift_amp, drift_omega, shape, t, src, cs, p):
+            bldc.theta_from_physical(p, th)
+        th[6] = p[6] + scen[_LOAD_TQ] if scen[_LOAD_ON] <= t <= scen[_LOAD_OFF] else p[6]
         d0, d1, d2, d3 = bldc.rates(x[0], x[1], x[2], x[3], u, th, pole_pairs)
         x[0] += dt * d0
         x[1] += dt * d1
@@ -212,6 +237,8 @@ def advance_dc(x, k0, n, dt, p_nom, gains, u_limit, open_loop_v, ref_t, ref_v, s
     kp, ki = gains[0], gains[1]
     alpha = 1.0 - math.exp(-CURRENT_BANDWIDTH * dt)
     p = np.empty(6)
+    src = cos_sources(drift_amp, drift_omega)
+    cs = np.empty(6)
     ise = ise0
     for j in range(n):
         k = k0 + j
@@ -237,8 +264,7 @@ def advance_dc(x, k0, n, dt, p_nom, gains, u_limit, open_loop_v, ref_t, ref_v, s
         trace[j, 6] = x[1]
         trace[j, 7] = ref
         ise += dt * (ref - x[1]) ** 2
-        for i in range(6):
-            p[i] = drifted(p_nom, drift_amp, drift_omega, shape, t, i)
+        drifted_all(p_nom, drift_amp, drift_omega, shape, t, src, cs, p)
         if scen[_LOAD_ON] <= t <= scen[_LOAD_OFF]:
             p[5] += scen[_LOAD_TQ]
         dia, dw = dc.rates(x[0], x[1], u, p)

@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from firmware_sim.plant import drifted
+from firmware_sim.plant import cos_sources, drifted_all
 from firmware_sim.scenario import BLDC_PARAMS, Plant
 from hil.cli import main
 from hil.config import CONFIG_DIR, build_run, load_section
@@ -38,8 +38,11 @@ def _factor(t: float, steps: list, ramp: dict | None) -> float:
 
 
 def _kernel_params(plant: Plant, t: float) -> np.ndarray:
-    return np.array([drifted(plant.p_nom, plant.drift_amp, plant.drift_omega, plant.shape, t, i)
-                     for i in range(plant.p_nom.size)])
+    """The parameters the kernels integrate with at t (s)."""
+    p = np.full(plant.p_nom.size, np.nan)
+    src = cos_sources(plant.drift_amp, plant.drift_omega)
+    drifted_all(plant.p_nom, plant.drift_amp, plant.drift_omega, plant.shape, t, src, np.empty(p.size), p)
+    return p
 
 
 @pytest.mark.parametrize("name", ["payload", "thermal", "strong-drift"])
@@ -88,6 +91,9 @@ def test_noc_and_doc_pack_no_shape_and_keep_eq_33_to_the_bit():
             want = [p if a == 0.0 else p * (1.0 + a * math.cos(w * t))
                     for p, a, w in zip(plant.p_nom, plant.drift_amp, plant.drift_omega, strict=True)]
             assert _kernel_params(plant, t).tolist() == want
+    doc = Plant.from_config(cfg["motor"], cfg["scenario"], 1)   # (the last: doc)
+    src = cos_sources(doc.drift_amp, doc.drift_omega)
+    assert sorted(set(src.tolist())) == [-1, 0, 1, 4], "DOC's six drifts share three frequencies: three cos a step"
 
 
 def test_a_step_changes_the_run_from_its_instant_on_and_not_before():
