@@ -29,14 +29,15 @@ with their ratios (`cpu_share`), and the kernel's throttling of each side.
 
 Prints ONE JSON object: the machine (lscpu's model name, CPUs, kernel), the config and overrides,
 per run: deadline_misses, late_effects (count and % of cycles), unacked, frames lost, cycles,
-cycle_us p50/p99/max, cpu_steal_ms (hypervisor steal during the run), wall_s and, when the bench
-JSON carries them, drive {lag_ms {p50, p99, max}, overruns, cpu_pct} and host {cpu_pct}; then
-machine_stalls (the probe's JSON) and a summary: the worst of each figure over the runs and how
-many runs met issue 12's targets (0 misses, 0 lost, late effects <= 1 % of cycles, drive lag
-p99 <= 1 ms and max <= 5 ms, drive CPU <= 25 % of a core; a target whose figure the bench does
-not report is left out and named in summary.unreported). A progress line per run on stderr.
-Exit 0 when every run completed, 1 when one failed (its error is in the JSON), 2 without root or
-`ip netns`. The machine may be shared: say so with the numbers.
+cycle_us p50/p99/max, answer_us p50/p99/max (the host's answers: window in, gains out),
+cpu_steal_ms (hypervisor steal during the run), wall_s and, when the bench JSON carries them,
+drive {lag_ms {p50, p99, max}, overruns, cpu_pct} and host {cpu_pct}; then machine_stalls (the
+probe's JSON) and a summary: the worst of each figure over the runs and how many runs met issue
+12's targets (0 misses, 0 lost, late effects <= 1 % of cycles, drive lag p99 <= 1 ms and max <= 5
+ms, drive CPU <= 25 % of a core; a target whose figure the bench does not report is left out and
+named in summary.unreported). A progress line per run on stderr. Exit 0 when every run completed,
+1 when one failed (its error is in the JSON), 2 without root or `ip netns`. The machine may be
+shared: say so with the numbers.
 """
 
 from __future__ import annotations
@@ -152,6 +153,7 @@ def one_run(netns: str, config: str, sets: list[str], share=None, live: bool = F
         "cycles": cycles,
         "windows": out.get("windows"),
         "cycle_us": {k: cyc.get(k) for k in ("p50", "p99", "max")},
+        "answer_us": {k: (out.get("answer_us") or {}).get(k) for k in ("p50", "p99", "max")},
         "cpu_steal_ms": out.get("cpu_steal_ms"),
         "wall_s": out.get("wall_s"),
         "run_s": round(time.monotonic() - t0, 3),
@@ -203,6 +205,7 @@ def progress(i: int, n: int, row: dict) -> str:
     parts = [f"misses {row['deadline_misses']}", f"late {row['late_effects']} ({row['late_effects_pct']} %)",
              f"lost {row['frames_lost']}",
              f"cycle p50/p99 {_us(row['cycle_us']['p50'])}/{_us(row['cycle_us']['p99'])} us",
+             f"answer p99/max {_us(row['answer_us']['p99'])}/{_us(row['answer_us']['max'])} us",
              f"steal {row['cpu_steal_ms']} ms"]
     if row.get("host_allowance_ms"):
         a = row["host_allowance_ms"]

@@ -74,6 +74,8 @@ def test_wire_with_latency_report(capsys):
         assert key in out, key
     assert set(out["frames"]) == {"tx", "rx", "rejected", "lost"}
     assert set(out["cycle_us"]) >= {"p50", "p99", "max"}
+    # an answer holds its tuner cycle and more (the reference, the frames out): each percentile too
+    assert all(out["answer_us"][k] > out["cycle_us"][k] for k in ("p50", "p99", "max"))
     assert (out["time_mode"], out["quantization"], out["done"]) == ("lockstep", "wire", True)
     assert out["sim_s"] == 3.0 and out["cycles"] == out["windows"] == 600
     assert out["frames"]["lost"] == 0 and out["frames"]["rejected"] == 0

@@ -29,7 +29,7 @@ from hil.runs.bench import spawn_drive
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
 CONFIG = ROOT / "configs/bench/lockstep-virtual.yaml"
-TIMING = ("wall_s", "cycle_us", "cpu_steal_ms", "host", "drive")   # what differs run to run by nature
+TIMING = ("wall_s", "cycle_us", "answer_us", "cpu_steal_ms", "host", "drive")   # what differs run to run by nature
 
 
 def _channel() -> str:

@@ -8,13 +8,14 @@ Examples:
 
 The JSON has ise (the drive's ground-truth metrics), ise_after_startup (rad^2/s from the end of
 the first tuning period on, from the drive's own summary: only with --spawn-drive, else null),
-wall_s, sim_s, cycles, deadline_misses, late_effects (gains that took effect after their
-modelled arrival: real time only), frames (tx, rx, rejected, lost), bus_load_pct (worst-case
-stuffing), cycle_us (p50, p99, max), cpu_steal_ms (CPU time the hypervisor took from this
-machine during the run; null off Linux), host {cpu_pct} (this process's CPU over the run, % of
-one core, less a drive thread's) and, with --spawn-drive, drive {cpu_pct, lag_ms {p50, p99,
-max}, overruns, behind_ms} (its real-time figures: how far the wall clock ran ahead of its
-simulated time at its events; lag null in lockstep).
+wall_s, sim_s, cycles, deadline_misses, late_effects (gains that took effect after their modelled
+arrival: real time only), frames (tx, rx, rejected, lost), bus_load_pct (worst-case stuffing),
+cycle_us (p50, p99, max: the tuner's), answer_us (p50, p99, max: the host's answers, from a
+window's last frame to its gains on the bus, the tuner's cycle included), cpu_steal_ms (CPU time
+the hypervisor took from this machine during the run; null off Linux), host {cpu_pct} (this
+process's CPU over the run, % of one core, less a drive thread's) and, with --spawn-drive, drive
+{cpu_pct, lag_ms {p50, p99, max}, overruns, behind_ms} (its real-time figures: how far the wall
+clock ran ahead of its simulated time at its events; lag null in lockstep).
 A config with several axes (`axes:`, e.g. configs/bench/arm6-lockstep-fd.yaml) runs one tuner
 per node on the one bus; the JSON then has the totals at the top level (cycles, misses, frames,
 bus load of every axis together) and `axes`, one entry per node (node_id, ise,

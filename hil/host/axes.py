@@ -203,9 +203,10 @@ class Hosts:
         """`drive_restarts` (node, lost_at and back_at: wall clock s) when a drive came back."""
         return {"drive_restarts": list(self.restarts)} if self.restarts else {}
 
-    def _cycle_us(self) -> dict:
-        """p50, p99, max of every axis's cycles (us), those before a drive restart not included."""
-        ps = [h.result.cycle_us for h in self.hosts.values()]
+    def _pooled_us(self, name: str) -> dict:
+        """p50, p99, max of every axis's cycles or answers (HostResult.cycle_us, answer_us; us), those
+        before a drive restart not included."""
+        ps = [getattr(h.result, name) for h in self.hosts.values()]
         return ps[0].merged(ps[1:]).stats() if ps else {"p50": 0.0, "p99": 0.0, "max": 0.0}
 
     def _merged(self, node: int) -> dict:
@@ -231,7 +232,8 @@ class Hosts:
             **{k: sum(s[k] for s in ss) for k in SUMMED},
             "frames": {k: sum(s["frames"][k] for s in ss) for k in ("tx", "rx", "rejected", "lost")},
             "bus_load_pct": 100.0 * busy / sim_s if sim_s else 0.0,
-            "cycle_us": self._cycle_us(),
+            "cycle_us": self._pooled_us("cycle_us"),
+            "answer_us": self._pooled_us("answer_us"),
             "time_mode": self.bench["time_mode"], "quantization": self.bench["link"]["quantization"],
             "frames_kind": self.bench["link"]["frames"],
             "done": bool(ss) and all(s["done"] for s in ss) and not self.lost,

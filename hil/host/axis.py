@@ -50,6 +50,7 @@ class HostResult:
     last_sample: int = 0
     cycles: int = 0
     cycle_us: Percentiles = field(default_factory=Percentiles)
+    answer_us: Percentiles = field(default_factory=Percentiles)   # window's last frame in -> gains out (us)
     windows: int = 0
     clipped_windows: int = 0
     acks: dict = field(default_factory=dict)        # gains seq -> (result, effect sample), the last KEEP
@@ -288,13 +289,14 @@ class Host:
             self.gains_seq = (self.gains_seq + 1) & 0xFFFF
             self._send_gains(seq, w.seq, c.gains)
             answer_s = time.perf_counter() - t0   # (what the drive waits for: the record's writing comes after)
+            res.answer_us.add(answer_s * 1e6)
             self._sent(seq, w.end_sample, *c.gains)
         self.answered.append(w.seq)
         self._done(w.seq, keep)
         if self.recorder is not None:   # after the answer: the drive simulates on while we write
             if not keep:
                 self.recorder.cycle(w, c, seq, dt=self.dt, node=self.link.codec.node,
-                                    allowance_s=self.link_cfg["host_allowance_s"])
+                                    allowance_s=self.link_cfg["host_allowance_s"], answer_s=answer_s)
             self.recorder.flush()
         if self.allowance is not None and not keep:   # (after the record: the cycle's allowance is the one it ran on)
             raised = self.allowance.observe(answer_s)
@@ -399,6 +401,7 @@ class Host:
                        "rejected": self.link.counters["rejected"] + res.drive_rejected, "lost": lost},
             "bus_load_pct": 100.0 * self.link.busy_s / sim_s if sim_s else 0.0,
             "cycle_us": res.cycle_us.stats(),
+            "answer_us": res.answer_us.stats(),   # the tuner's cycle and the rest of the answer
             "time_mode": self.bench["time_mode"],
             "quantization": self.link_cfg["quantization"],
             **self.info.summary(),   # protocol, firmware (and where it came from), the drive's state and errors

@@ -110,6 +110,8 @@ TUNER_CYCLE = {
         "ki_before": {"type": "number", "description": "V/rad"},
         "cycle_us": {"type": "number", "description": "identification + prediction time (us)"},
         "allowance_us": {"type": "number", "description": "the host's allowance for a cycle (us; bench runs)"},
+        "answer_us": {"type": "number", "description": "the host's answer: the window's last frame in to the "
+                                                       "gains out (us; bench runs)"},
         "kept": {"type": "boolean", "description": "the gains in force were kept (keep_margin)"},
         "transient": {"type": "boolean", "description": "the prediction ran over transient_horizon_s"},
         "theta_by_name": {"type": "object", "description": "identified Theta by name (BLDC or DC model)",

@@ -163,11 +163,12 @@ class Recorder:
             self._failed = True
 
     def cycle(self, window, cycle, gains_seq: int | None = None, dt: float | None = None,
-              node: int | None = None, allowance_s: float | None = None) -> None:
+              node: int | None = None, allowance_s: float | None = None, answer_s: float | None = None) -> None:
         """One tuner decision with everything needed to re-run it (hil replay); node: the axis
         (node id) whose tuner decided, for a record of several axes (None: the config's node_id);
         allowance_s: the host's allowance for the cycle in force (link.host_allowance_s), for a plot
-        of the cycle time against it.
+        of the cycle time against it; answer_s: how long the host took from the window's last frame
+        to its gains on the bus (s; bench runs).
 
         The reference ahead is not stored: replay derives it from the recorded scenario, as the
         host did.
@@ -176,6 +177,8 @@ class Recorder:
                            node=self.node_id if node is None else node)
         if allowance_s is not None:
             obj["allowance_us"] = allowance_s * 1e6
+        if answer_s is not None:
+            obj["answer_us"] = answer_s * 1e6
         self.log("debug", cycle_line(obj), "hil.tuner")
         states, shape = array_bytes(window.states)
         self._queue(("cycle", time.time_ns(), obj, states, shape, array_bytes(window.u)[0]))
