@@ -278,8 +278,7 @@ class Host:
             res.clipped_windows += 1
             log.warning("window %d clipped (flags 0x%X): keeping the gains", w.seq, w.clip_flags)
         if not keep:
-            t = w.end_sample * self.dt + np.arange(self.tuner.n_ref) * self.tuner.pred_dt
-            ref = self.ref(t)
+            ref = self.ref.ahead(w.end_sample * self.dt, self.tuner.pred_dt, self.tuner.n_ref)
             c = self.tuner.cycle(w.end_sample, w.states, w.u, ref)
             res.cycles += 1
             res.cycle_us.add(c.total_us)

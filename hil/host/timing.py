@@ -4,20 +4,46 @@ hil.host.axis (which re-exports them), the replay and the report."""
 
 from __future__ import annotations
 
+import numba as nb
 import numpy as np
 
 from hil.protocol.budget import answer_latency_steps
 
 
-def reference_profile(scenario: dict):
-    """t (s, array) -> reference (rad/s) of the scenario's piecewise-constant profile."""
-    times = np.array(scenario["reference"]["times_s"])
-    speeds = np.array(scenario["reference"]["speeds_rad_s"])
+class ReferenceProfile:
+    """The scenario's piecewise-constant reference (rad/s): speeds_rad_s[i] from times_s[i] on
+    (before the first time: the first speed), as the drive's plant reads it."""
 
-    def at(t: np.ndarray) -> np.ndarray:
-        return speeds[np.clip(np.searchsorted(times, t, side="right") - 1, 0, None)]
+    def __init__(self, scenario: dict):
+        self.times = np.array(scenario["reference"]["times_s"], dtype=np.float64)
+        self.speeds = np.array(scenario["reference"]["speeds_rad_s"], dtype=np.float64)
+        self.ahead(0.0, 1.0, 1)   # (the kernel loaded now, not in the first cycle)
 
-    return at
+    def __call__(self, t: np.ndarray) -> np.ndarray:
+        """The reference at the times t (s, array)."""
+        return self.speeds[np.clip(np.searchsorted(self.times, t, side="right") - 1, 0, None)]
+
+    def ahead(self, t0: float, step_s: float, n: int) -> np.ndarray:
+        """The reference at t0 + k step_s (s) for k = 0..n-1: self(t0 + np.arange(n) * step_s) to
+        the bit, in one pass (a tuning cycle's reference, on the host's critical path)."""
+        return _ahead(self.times, self.speeds, t0, step_s, n)
+
+
+@nb.njit(cache=True)
+def _ahead(times, speeds, t0, step_s, n):
+    out = np.empty(n)
+    i = np.searchsorted(times, t0, side="right") - 1   # the last time <= t0 (-1: none)
+    for k in range(n):
+        t = t0 + k * step_s
+        while i + 1 < times.size and times[i + 1] <= t:
+            i += 1
+        out[k] = speeds[max(i, 0)]
+    return out
+
+
+def reference_profile(scenario: dict) -> ReferenceProfile:
+    """The scenario's reference profile: ref(t) for times t (s, array), ref.ahead(t0, step_s, n)."""
+    return ReferenceProfile(scenario)
 
 
 def modelled_latency_steps(bench: dict) -> int:
