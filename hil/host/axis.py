@@ -286,9 +286,16 @@ class Host:
                 self.gains_seq = (self.gains_seq + 1) & 0xFFFF
             seq = self.gains_seq
             self.gains_seq = (self.gains_seq + 1) & 0xFFFF
+            t_send = time.perf_counter()
             self._send_gains(seq, w.seq, c.gains)
-            answer_s = time.perf_counter() - t0   # (what the drive waits for: the record's writing comes after)
+            t_sent = time.perf_counter()
+            answer_s = t_sent - t0   # (what the drive waits for: the record's writing comes after)
             res.answer_us.add(answer_s * 1e6)
+            if answer_s > self.link_cfg["host_allowance_s"] and self.bench["time_mode"] == "realtime":
+                log.warning("window %d: the answer took %.2f ms, over the %.2f ms allowance (tuner %.2f ms, the "
+                            "gains out %.2f ms, the rest %.2f ms)", w.seq, answer_s * 1e3,
+                            self.link_cfg["host_allowance_s"] * 1e3, c.total_us * 1e-3, (t_sent - t_send) * 1e3,
+                            (t_send - t0) * 1e3 - c.total_us * 1e-3)
             self._sent(seq, w.end_sample, *c.gains)
         self.answered.append(w.seq)
         self._done(w.seq, keep)
