@@ -19,7 +19,7 @@ from test_record import BENCH
 
 from hil.cli import main
 from hil.config import ConfigError, load_bench
-from hil.host.allowance import CHECK_EVERY, RESEND_EVERY, START_FACTOR, AutoAllowance, needed_s
+from hil.host.allowance import CHECK_EVERY, EARLY_CHECK_EVERY, RESEND_EVERY, START_FACTOR, AutoAllowance, needed_s
 from hil.protocol import codec as P
 from hil.protocol.budget import answer_latency_steps
 from hil.protocol.schedule import capture_sample
@@ -46,6 +46,9 @@ def test_the_allowance_rises_with_the_answers_p99_never_falls_and_stops_at_the_s
     start = a.allowance_s
     assert [a.observe(0.2e-3) for _ in range(CHECK_EVERY)] == [None] * CHECK_EVERY   # needs less: kept
     assert a.allowance_s == start
+    early = AutoAllowance(bench["link"], bench["run"]["tuner"])   # slow first answers: raised at the 10th
+    sent = [early.observe(1.2e-3) for _ in range(EARLY_CHECK_EVERY)]
+    assert sent[:-1] == [None] * (EARLY_CHECK_EVERY - 1) and sent[-1] == pytest.approx(needed_s(1.2e-3))
     sent = [a.observe(1.2e-3) for _ in range(2 * CHECK_EVERY)]
     raised = [s for s in sent if s is not None]
     assert raised and raised[-1] == a.allowance_s == pytest.approx(needed_s(1.2e-3)) and a.raises >= 1

@@ -4,8 +4,9 @@ The allowance is the host's share of a window's answer latency: the drive takes 
 bus time of the window and the answer plus the allowance before its tuning instant
 (hil.protocol.budget). With auto, the host times its own cycle on synthetic windows before the
 start, tells the drive (Bench_Host Host_Allowance), then times each answer it sends (decode,
-tuner, frames out) and raises the allowance when the p99 of the recent answers needs more, up
-to the period's slack after the window's and the answer's bus time. It never lowers it: a
+tuner, frames out) and raises the allowance when the p99 of the recent answers needs more (checked
+every 10 answers over the first 50, then every 50), up to the period's slack after the window's
+and the answer's bus time. It never lowers it: a
 machine that was slow once may be slow again. On a slow machine the windows are then older,
 but the gains are on time (docs/protocol.md).
 """
@@ -33,6 +34,11 @@ SYNTHETIC_CYCLES = 40  # before the start, half of them through a reference step
 START_FACTOR = 2.0
 RECENT = 200           # answers the running p99 is taken over
 CHECK_EVERY = 50       # answers between two checks
+# over the first CHECK_EVERY answers, a check every EARLY_CHECK_EVERY: a running host's first
+# answers are its slowest (cold caches, the interpreter's first passes), and in 2 of 6 first runs of
+# bench_realtime.py (AMD EPYC, 2 vCPUs, 2026-12-24) they took 10 deadline misses before the check at
+# the 50th raised the allowance from 0.65-0.7 to 1.2 ms
+EARLY_CHECK_EVERY = 10
 RESEND_EVERY = 200     # answers between two repeats of the allowance in force (a lost frame)
 
 
@@ -80,7 +86,8 @@ class AutoAllowance:
         self._recent.append(answer_s)
         self._since_check += 1
         self._since_send += 1
-        if self._since_check >= CHECK_EVERY and len(self._recent) >= CHECK_EVERY:
+        every = CHECK_EVERY if len(self._recent) >= CHECK_EVERY else EARLY_CHECK_EVERY
+        if self._since_check >= every:
             self._since_check = 0
             p99 = float(np.percentile(np.fromiter(self._recent, float), 99))
             need = self._capped(needed_s(p99))
