@@ -7,8 +7,8 @@ the record has (tests/test_layout.py checks each path against hil.record.schemas
 
 from __future__ import annotations
 
+import argparse
 import json
-import sys
 from pathlib import Path
 
 LAYOUT_FILE = Path(__file__).resolve().parents[2] / "docs" / "foxglove" / "hil-bench.json"
@@ -41,8 +41,9 @@ def build():
         fl.TabItem(title="Theta: mechanical", content=_plot(
             "Identified Theta, mechanical", [(f"/tuner/cycles.theta_by_name.{n}", n) for n in THETA_MECHANICAL])),
     ])
-    cycle = _plot("Tuner cycle (us)", [("/tuner/cycles.cycle_us", "cycle"),
-                                       ("/tuner/cycles.allowance_us", "host allowance")], 0.0)
+    cycle = _plot("Tuner cycle and answer (us)", [("/tuner/cycles.cycle_us", "cycle"),
+                                                  ("/tuner/cycles.answer_us", "answer"),
+                                                  ("/tuner/cycles.allowance_us", "host allowance")], 0.0)
     load = _plot("Bus load (%)", [("/bus/load.load_pct", "load")], 0.0)
     log = fl.LogPanel(title="Log", config=fl.LogConfig(topic_to_render="/log", min_log_level=2))
     return fl.Layout(content=split(
@@ -76,7 +77,11 @@ def paths(node=None) -> list[str]:
 
 
 if __name__ == "__main__":
-    out = Path(sys.argv[1]) if len(sys.argv) > 1 else LAYOUT_FILE
+    ap = argparse.ArgumentParser(prog="python -m hil.record.layout",
+                                 description="Write the Foxglove layout of hil-bench's records (the panels "
+                                             "README.md lists) as JSON.")
+    ap.add_argument("out", nargs="?", type=Path, default=LAYOUT_FILE, help=f"the file to write (default {LAYOUT_FILE})")
+    out = ap.parse_args().out
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(layout_json())
     print(f"wrote {out}")
