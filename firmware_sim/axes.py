@@ -197,6 +197,8 @@ def run_realtime(drives: list) -> dict:
     chunk = max(1, round(link["chunk_s"] / dt))
     at_instant = link["gains_take_effect"] == "at_instant"
     plans = {d.codec.node: RealtimePlan(d, at_instant) for d in drives}
+    for d in drives:
+        d.place_ticks()
     t0 = time.monotonic()
     overruns = 0
     lag_s = 0.0
@@ -211,9 +213,10 @@ def run_realtime(drives: list) -> dict:
             d.poll(0.0)
             d.check_watchdog()
             r = d.runner
-            if d.latency_changed:   # the host's allowance moved the next capture
+            if d.latency_changed:   # the host's allowance moved the next capture (and the ticks)
                 d.latency_changed = False
                 plans[d.codec.node].relatch(r.k)
+                d.place_ticks()
             k_next = plans[d.codec.node].capture if d.extensions else -1   # (no windows: no capture events)
             target = min(target, k_next if k_next >= 0 else r.n_steps, r.n_steps)
             if d.pending is not None and d.hold_until is not None:

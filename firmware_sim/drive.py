@@ -98,6 +98,7 @@ class Drive:
         # the phase of the axis's tuning instants (axes on one bus do not all send at once)
         self.tick_steps = math.gcd(self.hb_steps, self.enc_steps)
         self.phase_steps = round(bench.get("window_offset_s", 0.0) / dt)
+        self.tick_phase_steps = self.phase_steps   # (real time: place_ticks)
         self.latency_steps = self._latency_steps() if self.link["model_latency"] else 0
         self.latency_changed = False   # real time: a host's allowance changed latency_steps (firmware_sim.axes)
         faults = bench.get("faults")
@@ -322,13 +323,28 @@ class Drive:
 
     def next_tick(self) -> int:
         """The sample of the next periodic tick after the current one."""
-        k = self.runner.k - self.phase_steps
-        return (k // self.tick_steps + 1) * self.tick_steps + self.phase_steps
+        k = self.runner.k - self.tick_phase_steps
+        return (k // self.tick_steps + 1) * self.tick_steps + self.tick_phase_steps
+
+    def place_ticks(self) -> None:
+        """Real time: the periodic ticks in the longer of the two gaps between a tuning instant
+        (where held gains take effect) and a capture (latency_steps before an instant), so that a
+        tick's duties neither delay the gains' effect or the window nor wait for them: half-way
+        from an instant to the next capture, or two thirds of the way from a capture to its
+        instant (sending the window is the drive's costliest work: on a slow machine, a tick
+        half-way waited for it; HIL_SLOWER=3.9, drive lag at ticks up to 3 ms). Called at the
+        start and when the latency changes (one tick interval stretches or shrinks then)."""
+        if not self.instants:
+            return
+        latency = self.latency_steps % self.period_steps   # from a capture to its instant
+        to_capture = self.period_steps - latency           # from an instant to the next capture
+        offset = to_capture // 2 if to_capture >= latency else -(latency // 3)
+        self.tick_phase_steps = (self.instants[0] + offset) % self.tick_steps
 
     def _periodic_duties(self) -> None:
         """On a tick: heartbeats every heartbeat_period_s, encoder estimates every encoder_period_s,
         then frames in and the watchdog."""
-        k = self.runner.k - self.phase_steps
+        k = self.runner.k - self.tick_phase_steps
         if k % self.tick_steps:
             return
         if k % self.hb_steps == 0:

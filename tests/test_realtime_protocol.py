@@ -381,3 +381,29 @@ def test_lockstep_watchdog_counts_simulated_samples_of_host_silence():
         assert d.fallback and d.fallback_step == last + limit + 1
     finally:
         b.close()
+
+
+@pytest.mark.parametrize("allowance_s", [2e-4, 8e-4, 1.5e-3, 2.0e-3, 2.83e-3])
+def test_real_time_ticks_keep_clear_of_the_windows_and_the_gains_effects(allowance_s):
+    """The periodic ticks (heartbeat, encoder estimates, frames in) go where neither a window's
+    sending nor a held gains' effect can delay them or be delayed by them: in the longer gap
+    between a capture and a tuning instant, at least a third of it from either end."""
+    bench = load_bench(CONFIG, ["time_mode=realtime", f"link.host_allowance_s={allowance_s}"])
+    bus = can.Bus(interface="virtual", channel=f"ticks-{uuid.uuid4().hex[:8]}")
+    try:
+        d = Drive(bench, bus)
+        d.place_ticks()
+        period, latency = d.period_steps, d.latency_steps % d.period_steps
+        instants = d.instants[:20]
+        captures = [k - latency for k in instants]
+        ticks = list(range(d.tick_phase_steps, instants[-1], d.tick_steps))
+        assert len(ticks) >= 4
+        long_gap = max(latency, period - latency)
+        for t in ticks:
+            nearest_instant = min(abs(t - k) for k in instants)
+            nearest_capture = min(abs(t - c) for c in captures)
+            assert min(nearest_instant, nearest_capture) >= long_gap // 3, (t, latency)
+        # ... and the ticks stay a tick period apart, at the period of heartbeats and estimates
+        assert all(b - a == d.tick_steps for a, b in itertools.pairwise(ticks))
+    finally:
+        bus.shutdown()
