@@ -9,7 +9,8 @@
 #   NOC 26.02, DOC 27.45 (paper 25.07, 28.28; catscg-euler 26.04, 27.43); NOC seed 1: ISE 25.91;
 # - speed, in one process beside catscg-euler (benchmarks/bench_simulate.py --tuner catscg --against
 #   catscg-euler, AMD EPYC, 2 vCPUs, 10 runs of noc and doc): cycle p50 0.23-0.27x (160-280 us), p99
-#   0.27-0.35x; the prediction 0.15-0.19x; a cycle through a step (80 steps) 0.31-0.45x of its own.
+#   0.27-0.35x; the prediction 0.15-0.19x; a cycle through a step (80 steps) 0.31-0.45x of its own;
+#   on a faster machine (2026-12-24, five sittings) p50 0.21-0.29x (74-79 us), p99 0.30-0.42x.
 # Each 200 us step freezes the commutation at its mid-angle and propagates the PI loop (speed,
 # torque current, integral) as 8 Euler steps of 25 us would: the exact exponential of the loop
 # chose high kp and lost (docs/adaptation.md), the Euler loop's damping is what the ratios rest on.

@@ -3,12 +3,12 @@
 The allowance is the host's share of a window's answer latency: the drive takes each window the
 bus time of the window and the answer plus the allowance before its tuning instant
 (hil.protocol.budget). With auto, the host times its own cycle on synthetic windows before the
-start, tells the drive (Bench_Host Host_Allowance), then times each answer it sends (decode,
-tuner, frames out) and raises the allowance when the p99 of the recent answers needs more (checked
-every 10 answers over the first 50, then every 50), up to the period's slack after the window's
-and the answer's bus time. It never lowers it: a
-machine that was slow once may be slow again. On a slow machine the windows are then older,
-but the gains are on time (docs/protocol.md).
+start, tells the drive (Bench_Host Host_Allowance), then times each answer it sends (the
+reference ahead, the tuner, the gains out) and raises the allowance when the p99 of the recent
+answers needs more (checked every 10 answers over the first 50, then every 50), up to the
+period's slack after the window's and the answer's bus time. It never lowers it: a machine that
+was slow once may be slow again. On a slow machine the windows are then older, but the gains are
+on time (docs/protocol.md).
 """
 
 from __future__ import annotations

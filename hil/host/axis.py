@@ -93,6 +93,7 @@ class Host:
         self.answered: collections.deque[int] = collections.deque(maxlen=64)   # windows answered, newest last
         self.clear_due = False      # the drive's watchdog fell back: clear it with the next answer
         self.clears = 0             # Clear_Errors sent after a watchdog fallback
+        self.slow_answers = 0       # real time: answers that took longer than the allowance
         self.start_sent: float | None = None   # when the start command was last sent (monotonic s)
         self.start_retries = 0
         self.modelled_extra = None   # lockstep with delays: the extra samples of each window's answer
@@ -292,10 +293,12 @@ class Host:
             answer_s = t_sent - t0   # (what the drive waits for: the record's writing comes after)
             res.answer_us.add(answer_s * 1e6)
             if answer_s > self.link_cfg["host_allowance_s"] and self.bench["time_mode"] == "realtime":
-                log.warning("window %d: the answer took %.2f ms, over the %.2f ms allowance (tuner %.2f ms, the "
-                            "gains out %.2f ms, the rest %.2f ms)", w.seq, answer_s * 1e3,
-                            self.link_cfg["host_allowance_s"] * 1e3, c.total_us * 1e-3, (t_sent - t_send) * 1e3,
-                            (t_send - t0) * 1e3 - c.total_us * 1e-3)
+                self.slow_answers += 1   # (the first ten logged, then every hundredth: a slow machine's are many)
+                if self.slow_answers <= 10 or self.slow_answers % 100 == 0:
+                    log.warning("window %d: the answer took %.2f ms, over the %.2f ms allowance (tuner %.2f ms, "
+                                "the gains out %.2f ms, the rest %.2f ms; %d such answers so far)", w.seq,
+                                answer_s * 1e3, self.link_cfg["host_allowance_s"] * 1e3, c.total_us * 1e-3,
+                                (t_sent - t_send) * 1e3, (t_send - t0) * 1e3 - c.total_us * 1e-3, self.slow_answers)
             self._sent(seq, w.end_sample, *c.gains)
         self.answered.append(w.seq)
         self._done(w.seq, keep)
