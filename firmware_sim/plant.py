@@ -33,6 +33,7 @@ import numpy as np
 
 from hil.models import bldc, dc
 from hil.models.pi import current_voltage, pi_control
+from hil.models.reference import reference_at
 from hil.rng import hash_uniform
 
 TRACE_COLUMNS = ("theta_meas", "w_meas", "ia_meas", "ib_meas", "integral", "u", "w_true", "ref")
@@ -44,20 +45,6 @@ _LOAD_TQ, _LOAD_ON, _LOAD_OFF, _NOISE0 = 0, 1, 2, 3
 CTRL_TORQUE_MODE, CTRL_I_REF, CTRL_I_LIMIT, CTRL_W_LIMIT = 0, 1, 2, 3
 N_CTRL = 4
 CURRENT_BANDWIDTH = 2.0 * math.pi * 5000.0   # rad/s: the current loop's (hil.models.pi.current_voltage)
-
-
-@nb.njit(cache=True, inline="always")
-def reference_at(t, ref_t, ref_v):
-    """Piecewise-constant reference (rad/s): ref_v[i] from ref_t[i] on (ref_t strictly
-    increasing; before ref_t[0]: ref_v[0]). A binary search: a day-long profile costs no more."""
-    lo, hi = 0, ref_t.shape[0]   # the last i with ref_t[i] <= t is in [lo - 1, hi)
-    while lo < hi:
-        mid = (lo + hi) // 2
-        if t >= ref_t[mid]:
-            lo = mid + 1
-        else:
-            hi = mid
-    return ref_v[max(lo - 1, 0)]
 
 
 @nb.njit(cache=True, inline="always")

@@ -11,6 +11,7 @@ import numpy as np
 from firmware_sim import plant as K
 from firmware_sim.plant import N_TRACE, advance_bldc, advance_dc, measure_bldc, measure_dc
 from firmware_sim.scenario import Plant
+from hil.models.reference import reference_ahead
 
 FIRST_SECONDS = 5e-3  # the ISE of the first 5 ms is kept on its own (it is mostly start-up)
 
@@ -110,7 +111,7 @@ class PlantRunner:
 
     def reference_ahead(self, n: int, step_s: float) -> np.ndarray:
         """Reference (rad/s) at the current time and n - 1 later points spaced step_s."""
-        return self.plant.reference(self.k * self.dt + np.arange(n) * step_s)
+        return reference_ahead(self.plant.ref_t, self.plant.ref_v, self.k * self.dt, step_s, n)
 
     def set_reference_from_now(self, speed: float) -> None:
         """A reference step to `speed` (rad/s) now, keeping the scenario's later steps."""

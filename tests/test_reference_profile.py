@@ -4,9 +4,9 @@ are those of the array form the replay and the plots use, to the bit, and the dr
 import numpy as np
 import pytest
 
-from firmware_sim.plant import reference_at
 from hil.config import CONFIG_DIR, load_section
 from hil.host.timing import reference_profile
+from hil.models.reference import reference_at
 
 SCENARIOS = sorted(p.stem for p in (CONFIG_DIR / "scenarios").glob("*.yaml"))
 

@@ -4,9 +4,9 @@ hil.host.axis (which re-exports them), the replay and the report."""
 
 from __future__ import annotations
 
-import numba as nb
 import numpy as np
 
+from hil.models.reference import reference_ahead
 from hil.protocol.budget import answer_latency_steps
 
 
@@ -26,19 +26,7 @@ class ReferenceProfile:
     def ahead(self, t0: float, step_s: float, n: int) -> np.ndarray:
         """The reference at t0 + k step_s (s) for k = 0..n-1: self(t0 + np.arange(n) * step_s) to
         the bit, in one pass (a tuning cycle's reference, on the host's critical path)."""
-        return _ahead(self.times, self.speeds, t0, step_s, n)
-
-
-@nb.njit(cache=True)
-def _ahead(times, speeds, t0, step_s, n):
-    out = np.empty(n)
-    i = np.searchsorted(times, t0, side="right") - 1   # the last time <= t0 (-1: none)
-    for k in range(n):
-        t = t0 + k * step_s
-        while i + 1 < times.size and times[i + 1] <= t:
-            i += 1
-        out[k] = speeds[max(i, 0)]
-    return out
+        return reference_ahead(self.times, self.speeds, t0, step_s, n)
 
 
 def reference_profile(scenario: dict) -> ReferenceProfile:
