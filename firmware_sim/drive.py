@@ -95,10 +95,9 @@ class Drive:
         self.hb_steps = max(1, round(self.link["heartbeat_period_s"] / dt))
         self.enc_steps = max(1, round(self.link["encoder_period_s"] / dt))
         # periodic duties (frames in, watchdog, encoder estimates) every tick_steps samples, at
-        # the phase of the axis's tuning instants (axes on one bus do not all send at once)
+        # the axis's window offset (axes on one bus do not all send at once; real time: place_ticks)
         self.tick_steps = math.gcd(self.hb_steps, self.enc_steps)
-        self.phase_steps = round(bench.get("window_offset_s", 0.0) / dt)
-        self.tick_phase_steps = self.phase_steps   # (real time: place_ticks)
+        self.tick_phase_steps = round(bench.get("window_offset_s", 0.0) / dt)
         self.latency_steps = self._latency_steps() if self.link["model_latency"] else 0
         self.latency_changed = False   # real time: a host's allowance changed latency_steps (firmware_sim.axes)
         faults = bench.get("faults")
