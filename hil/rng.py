@@ -34,17 +34,35 @@ def next_u64(state):
     return _mix(state[0])
 
 
+@nb.njit(cache=True, inline="always")
+def uniform_at(s):
+    """(next state, uniform in [0, 1)) from the state value s (uint64): `uniform` for a kernel that
+    keeps the state in a local variable through its loop and stores it back (the same draws; the
+    state then stays in a register instead of going through memory at every draw)."""
+    s = s + _GAMMA
+    return s, float(_mix(s) >> _S11) * _INV53
+
+
+@nb.njit(cache=True, inline="always")
+def randint_at(s, n):
+    """(next state, integer uniform in [0, n)) from the state value s: `randint` on a local state."""
+    s, u = uniform_at(s)
+    k = int(u * n)
+    return s, (k if k < n else n - 1)
+
+
 @nb.njit(cache=True)
 def uniform(state):
     """Next float64 uniform in [0, 1) from `state` (uint64[1])."""
-    return float(next_u64(state) >> _S11) * _INV53
+    state[0], u = uniform_at(state[0])
+    return u
 
 
 @nb.njit(cache=True)
 def randint(state, n):
     """Next integer uniform in [0, n) (n < 2**53)."""
-    k = int(uniform(state) * n)
-    return k if k < n else n - 1
+    state[0], k = randint_at(state[0], n)
+    return k
 
 
 @nb.njit(cache=True)

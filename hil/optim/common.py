@@ -5,27 +5,34 @@ import numpy as np
 
 from hil.objectives.dispatch import evaluate_batch
 from hil.optim.chaos import lozi01
-from hil.rng import uniform
+from hil.rng import uniform, uniform_at
 
 NO_ELITE = np.full(1, np.nan)   # no elite to seed a population with
 
 
 @nb.njit(cache=True, inline="always")
-def prefer(fa, va, fb, vb, rng):
-    """Feasibility rules of section 3.3.1: True when (fa, va) is kept over (fb, vb).
-
-    Both feasible: the lower cost (ties keep a). One feasible: that one. Both infeasible: fewer
-    violated constraints; equal counts: a random choice.
-    """
+def prefer_at(fa, va, fb, vb, s):
+    """(next state, whether (fa, va) is kept over (fb, vb)) by the feasibility rules of section
+    3.3.1, on a local generator state s (hil.rng.uniform_at): both feasible, the lower cost (ties
+    keep a); one feasible, that one; both infeasible, fewer violated constraints; equal counts, a
+    random choice (the only case that draws)."""
     if va == 0 and vb == 0:
-        return fa <= fb
+        return s, fa <= fb
     if va == 0:
-        return True
+        return s, True
     if vb == 0:
-        return False
+        return s, False
     if va != vb:
-        return va < vb
-    return uniform(rng) < 0.5
+        return s, va < vb
+    s, u = uniform_at(s)
+    return s, u < 0.5
+
+
+@nb.njit(cache=True, inline="always")
+def prefer(fa, va, fb, vb, rng):
+    """prefer_at on the generator state rng (uint64[1]): True when (fa, va) is kept over (fb, vb)."""
+    rng[0], keep = prefer_at(fa, va, fb, vb, rng[0])
+    return keep
 
 
 @nb.njit(cache=True, inline="always")

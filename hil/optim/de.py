@@ -6,8 +6,8 @@ import numba as nb
 import numpy as np
 
 from hil.objectives.dispatch import evaluate_against
-from hil.optim.common import best_index, evaluate_all, init_population, prefer
-from hil.rng import randint, uniform
+from hil.optim.common import best_index, evaluate_all, init_population, prefer_at
+from hil.rng import randint_at, uniform_at
 
 # hyper-parameter vector: NP, Gmax, CR, F, chaotic (1 = CODE)
 HYPER = ("NP", "Gmax", "CR", "F", "chaotic")
@@ -36,34 +36,44 @@ def differential_evolution(kind, ctx, lo, hi, elite, hyper, rng, lozi):
     tcost = np.empty(n)
     tviol = np.empty(n)
     rival = np.empty(n)
+    # the generator's state in a local variable through each generation, stored back before the
+    # trials are evaluated (the same draws as through rng[0]; ~20 % of a cycle's identification
+    # went to the state's round trips through memory and to row copies by slice)
+    s = rng[0]
     for _g in range(gmax):
         for i in range(n):
-            r1 = randint(rng, n - 1)
+            s, r1 = randint_at(s, n - 1)
             if r1 >= i:
                 r1 += 1
             r2 = r1
             while r2 == r1 or r2 == i:
-                r2 = randint(rng, n)
+                s, r2 = randint_at(s, n)
             r3 = r2
             while r3 == r2 or r3 == r1 or r3 == i:
-                r3 = randint(rng, n)
-            jr = randint(rng, d)
+                s, r3 = randint_at(s, n)
+            s, jr = randint_at(s, d)
             for j in range(d):
                 # the binomial crossover without branches on the draw (the same draws, the same values:
                 # min(max(v, lo), hi) is clip(v, lo, hi) for lo <= hi), about 15 % faster at d = 7
-                take = (uniform(rng) < cr) | (j == jr)
+                s, r = uniform_at(s)
+                take = (r < cr) | (j == jr)
                 mutant = min(max(pop[r1, j] + f * (pop[r2, j] - pop[r3, j]), lo[j]), hi[j])
                 trials[i, j] = mutant if take else pop[i, j]
         # generational selection (Algorithm 1): all offspring of X^G are built, then each is
         # compared with its target; a trial sure to lose to a feasible target stops early
         for i in range(n):
             rival[i] = cost[i] if viol[i] == 0.0 else math.inf
+        rng[0] = s   # (no objective draws; stored so that the state is right whatever it does)
         evaluate_against(kind, trials, ctx, tcost, tviol, rival)
+        s = rng[0]
         evals += n
         for i in range(n):
-            if prefer(tcost[i], tviol[i], cost[i], viol[i], rng):
-                pop[i, :] = trials[i]
+            s, keep = prefer_at(tcost[i], tviol[i], cost[i], viol[i], s)
+            if keep:
+                for j in range(d):
+                    pop[i, j] = trials[i, j]
                 cost[i] = tcost[i]
                 viol[i] = tviol[i]
+    rng[0] = s
     b = best_index(cost, viol)
     return pop[b].copy(), cost[b], viol[b], evals
