@@ -163,6 +163,23 @@ def test_lanes_are_independent_and_the_kernel_deterministic():
         assert _exp(gains[i:i + 1], x0, ref, 2.5e-4, 1.25e-4)[0][0] == c1[i]
 
 
+@pytest.mark.parametrize("kind", ["bldc_prediction", "bldc_prediction_exponential"])
+def test_the_elites_cost_from_de_is_the_cost_evaluate_gives(kind):
+    """The tuner's keep compares the optimiser's gains with the gains in force at the cost that
+    DE's initial population gave the elite (they are its row 0): the same bits as evaluating them
+    alone, through a step (saturated and unsaturated lanes) and in steady state."""
+    from hil.objectives.dispatch import KINDS, evaluate
+    from hil.optim import OptimizerState, hyper_vector, minimize
+    x0 = [0.3, 150.0, 0.5, -0.2, 0.4]
+    for ref in (np.r_[np.full(4, 150.0), np.full(76, 100.0)], np.full(25, 150.0)):
+        ctx = np.concatenate([[11.0, 2.5e-4, len(ref), -250.0, 250.0,
+                               PRED_MODES["saturate"] if kind == "bldc_prediction" else 1.25e-4], THETA, x0, ref])
+        for elite in ([50.0, 200.0], [13.7, 61.2], [200.0, 0.0]):
+            r = minimize("code", kind, ctx, [0.0, 0.0], [200.0, 200.0], hyper_vector("code", {"NP": 25, "Gmax": 2,
+                         "CR": 0.5, "F": 0.5}), OptimizerState.from_seed(5, 1), elite=np.array(elite))
+            assert r.elite == tuple(float(v) for v in evaluate(KINDS[kind], np.array(elite), ctx))
+
+
 def test_catscg_euler_is_the_old_default_bit_for_bit():
     """configs/tuner/catscg-euler.yaml: the default tuner before issue 21, the same ISE digits
     (hil simulate --condition noc|doc --seed 1 --tuner catscg-euler)."""

@@ -313,6 +313,22 @@ def test_elite_is_used(method):
         assert r.cost <= f_elite
 
 
+@pytest.mark.parametrize("method", ["code", "ode"])
+def test_de_reports_the_elites_cost_from_its_initial_population(method):
+    # the elite (0.9, 0.8) inside the bounds: its cost as the initial population gave it, the
+    # closed form of Rosenbrock, whatever the seed; outside them (clipped) or with none: None
+    f_elite = 100 * (0.8 - 0.81) ** 2 + 0.1**2
+    tiny = {"NP": 6, "Gmax": 1, "CR": 0.5, "F": 0.5}
+    for seed in range(3):
+        r, _ = _run(method, "rosenbrock", [-2.0, -2.0], [2.0, 2.0], settings=tiny, elite=np.array([0.9, 0.8]),
+                    seed=seed)
+        assert r.elite is not None and r.elite[1] == 0.0 and r.elite[0] == pytest.approx(f_elite, rel=1e-12)
+    r, _ = _run(method, "rosenbrock", [-2.0, -2.0], [2.0, 2.0], settings=tiny, elite=np.array([2.5, 0.8]))
+    assert r.elite is None
+    r, _ = _run(method, "rosenbrock", [-2.0, -2.0], [2.0, 2.0], settings=tiny)
+    assert r.elite is None
+
+
 @pytest.mark.parametrize("method", ALL)
 def test_bounds_respected(method):
     # The minimum of the sphere lies outside the box [1, 3] x [-4, -2] x [0.5, 9]: the best point

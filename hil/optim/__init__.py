@@ -3,8 +3,9 @@
     result = minimize("code", "bldc_identification", ctx, lo, hi, hyper, state, elite=prev)
 
 Every optimiser is a numba kernel `(kind, ctx, lo, hi, elite, hyper, rng, lozi) -> (x, f, v,
-evaluations)`; `state` holds the explicit generator states (SplitMix64 and Lozi) that the kernels
-advance, so a call is repeated exactly from a recorded state.
+evaluations)` (DE's adds the elite's cost and violations as its initial population gave them);
+`state` holds the explicit generator states (SplitMix64 and Lozi) that the kernels advance, so a
+call is repeated exactly from a recorded state.
 """
 
 from __future__ import annotations
@@ -48,6 +49,9 @@ class Result:
     cost: float
     violations: float
     evaluations: int
+    # the elite's (cost, violations) as evaluated among the initial population, when the optimiser
+    # reports it (DE) and the bounds left the elite as given; None otherwise
+    elite: tuple[float, float] | None = None
 
 
 def _de(chaotic: float):
@@ -122,8 +126,8 @@ def prepare(method: str, problem: str | int, lo, hi, hyper: np.ndarray):
         el = NO_ELITE if elite is None else np.ascontiguousarray(elite, dtype=np.float64)
         if elite is not None and el.shape != lo.shape:
             raise ValueError(f"elite has shape {el.shape}, the bounds {lo.shape}")
-        x, f, v, n = kernel(kind, np.ascontiguousarray(ctx, dtype=np.float64), lo, hi, el, hyper,
-                            state.rng, state.lozi)
-        return Result(x=x, cost=float(f), violations=float(v), evaluations=int(n))
+        out = kernel(kind, np.ascontiguousarray(ctx, dtype=np.float64), lo, hi, el, hyper, state.rng, state.lozi)
+        elite_cv = (float(out[4]), float(out[5])) if len(out) > 4 and out[4] == out[4] else None
+        return Result(x=out[0], cost=float(out[1]), violations=float(out[2]), evaluations=int(out[3]), elite=elite_cv)
 
     return run

@@ -17,8 +17,11 @@ HYPER = ("NP", "Gmax", "CR", "F", "chaotic")
 def differential_evolution(kind, ctx, lo, hi, elite, hyper, rng, lozi):
     """Algorithm 1 with DE/rand/1/bin (eqs. 26-27) and the feasibility rules of section 3.3.1.
 
-    Returns (best x, best cost, best violations, evaluations). Mutants outside the bounds are
-    clipped to them. NP (Gmax + 1) evaluations: the initial population, then Gmax generations.
+    Returns (best x, best cost, best violations, evaluations, the elite's cost, its violations).
+    Mutants outside the bounds are clipped to them. NP (Gmax + 1) evaluations: the initial
+    population, then Gmax generations. The elite's cost and violations are those the initial
+    population gave it (row 0, no rival: its full cost), NaN without an elite or where the bounds
+    clipped it: the tuner's cost of the gains in force, without evaluating them again.
     """
     n = int(hyper[0])
     gmax = int(hyper[1])
@@ -32,6 +35,11 @@ def differential_evolution(kind, ctx, lo, hi, elite, hyper, rng, lozi):
     init_population(pop, lo, hi, elite, chaotic, rng, lozi)
     evaluate_all(kind, pop, ctx, cost, viol)
     evals = n
+    as_given = not np.isnan(elite[0])
+    for j in range(d):
+        as_given = as_given and pop[0, j] == elite[j]
+    elite_cost = cost[0] if as_given else math.nan
+    elite_viol = viol[0] if as_given else math.nan
     trials = np.empty((n, d))
     tcost = np.empty(n)
     tviol = np.empty(n)
@@ -76,4 +84,4 @@ def differential_evolution(kind, ctx, lo, hi, elite, hyper, rng, lozi):
                 viol[i] = tviol[i]
     rng[0] = s
     b = best_index(cost, viol)
-    return pop[b].copy(), cost[b], viol[b], evals
+    return pop[b].copy(), cost[b], viol[b], evals, elite_cost, elite_viol

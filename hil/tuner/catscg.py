@@ -276,8 +276,9 @@ class Catscg:
             g, m = self.gains.tolist(), self.gain_move   # (Python floats: the same doubles, sooner)
             gains = np.array([g[0] + m * (x[0] - g[0]), g[1] + m * (x[1] - g[1])])
         if self.keep_unless_better > 0.0 or self.keep_margin > 0.0:
-            # the gains in force, predicted over the same horizon with the same identified model
-            cur_cost, cur_viol = evaluate(self._kind_ids[kind], self.gains, p)
+            # the gains in force, predicted over the same horizon with the same identified model:
+            # the optimiser's elite, whose cost its initial population gave (else evaluated here)
+            cur_cost, cur_viol = pred.elite or evaluate(self._kind_ids[kind], self.gains, p)
             kept = keeps(pred.cost, pred.violations, cur_cost, cur_viol, self.keep_unless_better, self.keep_margin)
             if kept:
                 gains = self.gains.copy()
