@@ -53,6 +53,7 @@ from firmware_sim.summary import drive_summary
 from firmware_sim.watchdog import Watchdog
 from hil.bus.faults import active as fault_layer_active
 from hil.bus.faults import fault_latency_steps
+from hil.bus.open import datagram_sender
 from hil.protocol import codec as P
 from hil.protocol import odrive as O
 from hil.protocol.budget import answer_latency_steps
@@ -78,6 +79,7 @@ class Drive:
         self.link = bench["link"]
         self.limits = bench["drive"]
         self.bus = bus
+        self.datagrams = datagram_sender(bus)   # (udp_multicast: windows sent without a can.Message per frame)
         self.protocol = self.link.get("protocol", P.DEFAULT_PROTOCOL)
         self.codec = P.Codec(bench["node_id"] if node_id is None else node_id, self.protocol)
         self.watchdog_bit = O.watchdog_bit(self.protocol)   # Axis_Error WATCHDOG_TIMER_EXPIRED of the protocol
@@ -200,11 +202,14 @@ class Drive:
             if self.recorder is not None:
                 self.recorder.frame("tx", m)
         except can.CanError as e:
-            self.counters["tx_errors"] += 1
-            if self.counters["tx_errors"] <= 10 or self.counters["tx_errors"] % 1000 == 0:
-                log.warning("frame 0x%X not sent (%d so far): %s", m.arbitration_id, self.counters["tx_errors"], e)
+            self._not_sent(m.arbitration_id, e)
             return
         self.counters["tx"] += 1
+
+    def _not_sent(self, arbitration_id: int, e: can.CanError) -> None:
+        self.counters["tx_errors"] += 1
+        if self.counters["tx_errors"] <= 10 or self.counters["tx_errors"] % 1000 == 0:
+            log.warning("frame 0x%X not sent (%d so far): %s", arbitration_id, self.counters["tx_errors"], e)
 
     def send_heartbeat(self, encoder: bool = True) -> None:
         """ODrive's Heartbeat (with `encoder`: then its Encoder Estimates): 0.5's error flags, or
@@ -242,8 +247,20 @@ class Drive:
         states, u = self.runner.window()
         seq = self.window_seq
         ack = self.gate.window_ack() if self.fd_window else None
-        for m in P.window_frames(self.codec, seq, self.runner.k, states, u, self.exact, self.fd_window, ack):
-            self.transmit(m)
+        payloads = P.window_payloads(self.codec, seq, self.runner.k, states, u, self.exact, self.fd_window, ack)
+        if self.datagrams is None or self.recorder is not None or not self.extensions:
+            for lay, data in payloads:
+                self.transmit(self.codec.message(lay, data))
+        else:
+            # (every window frame is a bench extension, sent now that a host has asked for them)
+            node_bits = self.codec.node << P.NODE_SHIFT
+            for lay, data in payloads:
+                try:
+                    self.datagrams.send(lay.frame_id | node_bits, data, lay.extended, lay.fd)
+                except can.CanError as e:
+                    self._not_sent(lay.frame_id | node_bits, e)
+                    continue
+                self.counters["tx"] += 1
         self.window_seq = (self.window_seq + 1) & 0xFFFF
         self.counters["windows"] += 1
         return seq

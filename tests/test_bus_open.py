@@ -80,3 +80,50 @@ def test_a_udp_multicast_bus_opened_here_never_hands_a_process_its_own_frames(ne
         assert out["way"] == "NoEcho" and out["dropped"] == 50   # each of ours dropped once, the 20 equal ones too
     ours_seen = [tuple(x) for x in out["peer"] if x[0] != 0x00D]
     assert ours_seen == [(0x009, i) for i in range(30)] + [(0x001, 0)] * 20   # python-can's own bus still sees them
+
+
+DATAGRAM_CODE = r"""
+import json, sys, time
+import can
+from hil.bus.open import datagram_sender, open_can
+from hil.protocol.codec import Codec
+cfg = json.loads(sys.argv[1])
+ours, peer = open_can(cfg), can.Bus(**cfg)
+sent = []
+inner = ours._multicast.send
+ours._multicast.send = lambda data, timeout=None: (sent.append(data), inner(data, timeout))[1]
+fast = datagram_sender(ours)
+codec = Codec(3)
+frames = []   # every kind the drive's windows use, with varied data; and a 0-length frame
+for name, data in [("Bench_Drive", bytes(range(8))), ("Bench_Drive", bytes(8)),
+                   ("Bench_Drive", b"\xa4data\xc4\x08" + b"\xff"), ("Capture_FD", bytes(range(64))),
+                   ("Capture_FD", bytes(64)), ("Exact_Sample", bytes(range(7, 71))),
+                   ("Heartbeat", bytes(range(8)))]:
+    lay = codec.layout(name)
+    frames.append((lay.frame_id | 3 << 5, data[:lay.length], lay.extended, lay.fd))
+frames.append((0x123, b"", False, False))
+for f in frames:
+    fast.send(*f)
+    ours.send(can.Message(arbitration_id=f[0], data=f[1], is_extended_id=f[2], is_fd=f[3], bitrate_switch=f[3]))
+got, end = [], time.monotonic() + 2.0
+while time.monotonic() < end and len(got) < 2 * len(frames):
+    m = peer.recv(0.2)
+    if m is not None:
+        got.append([m.arbitration_id, m.data.hex(), m.is_extended_id, m.is_fd, m.bitrate_switch])
+print(json.dumps({"same_bytes": [sent[2 * i] == sent[2 * i + 1] for i in range(len(frames))], "got": got,
+                  "virtual": datagram_sender(can.Bus(interface="virtual", channel="x")) is None}))
+ours.shutdown(); peer.shutdown()
+"""
+
+
+def test_a_window_frame_sent_as_a_datagram_is_the_bytes_python_can_sends(netns):
+    """The drive's DatagramSender puts on the bus the datagram python-can's own send makes of the
+    same frame (byte for byte, every frame kind of a window), which the other side reads back as
+    that frame; any bus but python-can's udp_multicast gets none."""
+    r = subprocess.run([str(ROOT / "scripts/netns-bus.sh"), "exec", netns, sys.executable, "-c", DATAGRAM_CODE,
+                        json.dumps(NETNS_BUS)], capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert out["same_bytes"] == [True] * 8 and out["virtual"]
+    assert len(out["got"]) == 16 and all(a == b for a, b in zip(out["got"][::2], out["got"][1::2], strict=True))
+    assert {g[3] for g in out["got"]} == {True, False} and {g[2] for g in out["got"]} == {True, False}

@@ -134,6 +134,48 @@ class OwnSender:
         return getattr(self._transport, name)
 
 
+class DatagramSender:
+    """Frames onto a udp_multicast bus as the very datagrams python-can's send would make of them,
+    without a can.Message and a msgpack dict for each (about 6 us a frame in Python, 13 frames a
+    capture window). python-can packs a frame as a map of its fields in a fixed order; for a given
+    id, length and flags (timestamp 0, as the codec's frames have) every byte but the data's is
+    the same, so the bytes before and after the data are made once, from pack_message itself
+    (tests/test_bus_open.py compares the two on every frame kind)."""
+
+    def __init__(self, bus: can.BusABC):
+        from can.interfaces.udp_multicast.bus import CanProtocol
+        self._transport = bus._multicast
+        self._fd = bus.protocol == CanProtocol.CAN_FD
+        self._around: dict[tuple, tuple[bytes, bytes]] = {}
+
+    def send(self, arbitration_id: int, data: bytes, extended: bool, fd: bool) -> None:
+        """Send one data frame (raises can.CanError as the bus's send does)."""
+        key = (arbitration_id, len(data), extended, fd)
+        around = self._around.get(key) or self._make(key)
+        if slower.FACTOR > 1.0:
+            slower.pay()   # (as the stretched bus.send)
+        self._transport.send(around[0] + data + around[1], None)
+
+    def _make(self, key: tuple) -> tuple[bytes, bytes]:
+        from can.interfaces.udp_multicast.utils import pack_message
+        arbitration_id, n, extended, fd = key
+        if fd and not self._fd:
+            raise can.CanOperationError("cannot send FD message over bus with CAN FD disabled")
+        marker = bytes(range(1, n + 1))   # (n <= 64: distinct from the bytes of every other field)
+        blob = pack_message(can.Message(arbitration_id=arbitration_id, data=marker, is_extended_id=extended,
+                                        is_fd=fd, bitrate_switch=fd, timestamp=0.0))
+        at = blob.rindex(marker) if n else blob.rindex(b"\xa4data\xc4\x00") + 7
+        self._around[key] = around = (blob[:at], blob[at + n:])
+        return around
+
+
+def datagram_sender(bus: can.BusABC) -> DatagramSender | None:
+    """A DatagramSender for python-can's own udp_multicast bus (as open_can opens it), None for any
+    other bus (virtual, SocketCAN, a fault layer or a shared bus in front of it)."""
+    from can.interfaces.udp_multicast import UdpMulticastBus
+    return DatagramSender(bus) if type(bus) is UdpMulticastBus else None
+
+
 def open_can(config: dict) -> can.BusABC:
     """can.Bus(**config); a udp_multicast bus's socket with a RECEIVE_BUFFER_BYTES receive buffer,
     and without this process's own datagrams (OwnSender on IPv4, else NoEcho). Under HIL_SLOWER

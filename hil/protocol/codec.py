@@ -240,18 +240,26 @@ def window_frames(codec: Codec, seq: int, end_sample: int, states: np.ndarray, u
     carrying `ack` (seq, result, effect sample) when given. Exact mode: float64 CAN FD samples
     (emulator only).
     """
+    payloads = window_payloads(codec, seq, end_sample, states, u, exact, fd, ack)
+    return [codec.message(lay, data) for lay, data in payloads]
+
+
+def window_payloads(codec: Codec, seq: int, end_sample: int, states: np.ndarray, u: np.ndarray, exact: bool,
+                    fd: bool = False, ack: tuple[int, int, int] | None = None) -> list[tuple[Layout, bytes]]:
+    """window_frames as (layout, data bytes) of each frame, in order: for a sender that puts them
+    on the bus without a can.Message each (hil.bus.open.DatagramSender)."""
     n1 = states.shape[0]
     volts = np.append(u, 0.0)
-    frames = []
     if exact:
-        for k in range(n1):
-            frames.append(codec.encode("Exact_Sample", {
-                "X_Index": k, "X_Theta": float(states[k, 0]), "X_Speed": float(states[k, 1]),
-                "X_Ia": float(states[k, 2]), "X_Ib": float(states[k, 3]), "X_Integral": float(states[k, 4]),
-                "X_Voltage": float(volts[k])}))
+        lay = codec.layout("Exact_Sample")
+        frames = [(lay, lay.packer.encode({
+            "X_Index": k, "X_Theta": float(states[k, 0]), "X_Speed": float(states[k, 1]),
+            "X_Ia": float(states[k, 2]), "X_Ib": float(states[k, 3]), "X_Integral": float(states[k, 4]),
+            "X_Voltage": float(volts[k])})) for k in range(n1)]
         header = {"Drive_Mux": MUX_HEADER, "Clip_Flags": 0, "Window_Seq": seq & 0xFFFF, "N_Samples": n1,
                   "End_Sample": end_sample & 0xFFFFFFFF}
-        return [codec.encode("Bench_Drive", header), *frames]
+        head = codec.layout("Bench_Drive")
+        return [(head, head.packer.encode(header)), *frames]
     if n1 > MAX_CLASSIC_SAMPLES:
         raise ValueError(f"a classic CAN window carries at most {MAX_CLASSIC_SAMPLES} samples, got {n1}")
     theta_end = float(states[-1, 0])
@@ -269,20 +277,18 @@ def window_frames(codec: Codec, seq: int, end_sample: int, states: np.ndarray, u
     if fd:
         return _fd_window(codec, seq, end_sample, n1, values, clip, theta_end, states, ack)
     lay = codec.layout("Bench_Drive")
-    samples = [codec.message(lay, data) for data in _sample_rows().pack(np.arange(n1), values)]
     header = {"Drive_Mux": MUX_HEADER, "Clip_Flags": clip, "Window_Seq": seq & 0xFFFF, "N_Samples": n1,
               "End_Sample": end_sample & 0xFFFFFFFF}
     end = {"Drive_Mux": MUX_END, "Theta_End": round(theta_end % TWO_PI, 4) % 6.5535,
            "Integral": float(states[-1, 4]),
            "Ia_Fine": _fine(float(states[-1, 2]), "Ia"), "Ib_Fine": _fine(float(states[-1, 3]), "Ib")}
-    return [codec.encode("Bench_Drive", header), *samples, codec.encode("Bench_Drive", end)]
-
-
+    return [(lay, lay.packer.encode(header)), *((lay, data) for data in _sample_rows().pack(np.arange(n1), values)),
+            (lay, lay.packer.encode(end))]
 
 
 def _fd_window(codec: Codec, seq: int, end_sample: int, n1: int, values: np.ndarray, clip: int,
-               theta_end: float, states: np.ndarray, ack) -> list[can.Message]:
-    """The two Capture_FD frames of a wire window (values clipped to range already). Samples a
+               theta_end: float, states: np.ndarray, ack) -> list[tuple[Layout, bytes]]:
+    """The two Capture_FD payloads of a wire window (values clipped to range already). Samples a
     short window lacks are sent as zeros (N_Samples says how many count)."""
     lay = codec.layout("Capture_FD")
     rows = np.zeros((MAX_CLASSIC_SAMPLES, 5))
@@ -296,7 +302,7 @@ def _fd_window(codec: Codec, seq: int, end_sample: int, n1: int, values: np.ndar
              "Fd_Ib_Fine": _fine(float(states[-1, 3]), "Ib")}
     for k in range(MAX_CLASSIC_SAMPLES):
         (part0 if k < FD_PART0_SAMPLES else part1).update(zip(_FD_NAMES[k], rows[k].tolist(), strict=True))
-    return [codec.message(lay, lay.packer.encode(part0)), codec.message(lay, lay.packer.encode(part1))]
+    return [(lay, lay.packer.encode(part0)), (lay, lay.packer.encode(part1))]
 
 
 _RANGES = {name: signal_range("Bench_Drive", name) for name in _SAMPLE_FIELDS}
