@@ -13,6 +13,7 @@ import time
 
 import can
 
+from hil.bus.open import datagram_sender
 from hil.protocol import codec as P
 from hil.protocol.budget import frame_time_s
 
@@ -32,6 +33,9 @@ class DriveLink:
                  protocol: str = P.DEFAULT_PROTOCOL):
         self.bus = bus
         self.codec = P.Codec(node_id, protocol)
+        # udp_multicast (no fault layer): frames sent as python-can's datagrams, without a can.Message
+        # each, while nothing records them (hil.bus.open.DatagramSender)
+        self.datagrams = datagram_sender(bus)
         self.bitrate = bitrate
         self.data_bitrate = data_bitrate
         self.counters = {"tx": 0, "rx": 0, "rejected": 0, "ignored": 0, "tx_errors": 0}
@@ -50,19 +54,36 @@ class DriveLink:
         self.busy_s += frame_time_s(len(m.data), self.bitrate, extended=m.is_extended_id, fd=m.is_fd,
                                     data_bitrate=self.data_bitrate)
 
-    def send(self, name: str, signals: dict | None = None) -> can.Message:
-        m = self.codec.encode(name, signals)
+    def send(self, name: str, signals: dict | None = None) -> None:
+        """Send message `name` with `signals`; a frame the bus refuses is lost and counted."""
+        lay = self.codec.layout(name)
+        data = lay.packer.encode(signals or {}) if lay.length else b""
+        if self.datagrams is not None and not self.on_frame:
+            arbitration_id = lay.frame_id | (self.codec.node << P.NODE_SHIFT)
+            try:
+                self.datagrams.send(arbitration_id, data, lay.extended, lay.fd)
+            except can.CanError as e:
+                self._not_sent(arbitration_id, e)
+                return
+            self.counters["tx"] += 1
+            self.busy_s += frame_time_s(len(data), self.bitrate, extended=lay.extended, fd=lay.fd,
+                                        data_bitrate=self.data_bitrate)
+            return
+        m = self.codec.message(lay, data)
         try:
             self.bus.send(m)
-        except can.CanError as e:   # refused by the bus (a full queue, a dropped datagram): lost, counted
-            self.counters["tx_errors"] += 1
-            log.warning("frame 0x%X not sent: %s", m.arbitration_id, e)
-            return m
+        except can.CanError as e:
+            self._not_sent(m.arbitration_id, e)
+            return
         self.counters["tx"] += 1
         self._account(m)
         if self.on_frame:
             self.on_frame("tx", m, name, signals or {})
-        return m
+
+    def _not_sent(self, arbitration_id: int, e: can.CanError) -> None:
+        """Refused by the bus (a full queue, a dropped datagram): lost, counted."""
+        self.counters["tx_errors"] += 1
+        log.warning("frame 0x%X not sent: %s", arbitration_id, e)
 
     def recv(self, timeout: float) -> P.Frame | None:
         """The next decoded frame from the drive, or None after `timeout` (s) without one."""
