@@ -188,7 +188,26 @@ class Drive:
 
     # ------------------------------------------------------------------ sending
     def send(self, name: str, signals: dict | None = None) -> None:
-        self.transmit(self.codec.encode(name, signals))
+        lay = self.codec.layout(name)
+        self.put(lay, lay.packer.encode(signals or {}) if lay.length else b"")
+
+    def put(self, lay: P.Layout, data: bytes) -> None:
+        """transmit the frame of layout `lay` with payload `data`: on udp_multicast while nothing
+        records the drive's frames, as python-can's datagram without a can.Message
+        (hil.bus.open.DatagramSender), the same checks and counts."""
+        if self.datagrams is None or self.recorder is not None:
+            self.transmit(self.codec.message(lay, data))
+            return
+        arbitration_id = lay.frame_id | (self.codec.node << P.NODE_SHIFT)
+        if not self.extensions and (lay.extended or P.split_id(arbitration_id)[1] == self.codec.bench_drive_cmd):
+            self.counters["withheld"] += 1
+            return
+        try:
+            self.datagrams.send(arbitration_id, data, lay.extended, lay.fd)
+        except can.CanError as e:
+            self._not_sent(arbitration_id, e)
+            return
+        self.counters["tx"] += 1
 
     def transmit(self, m: can.Message) -> None:
         """Put a frame on the bus. A frame the bus refuses (a full transmit queue, a dropped
@@ -247,20 +266,8 @@ class Drive:
         states, u = self.runner.window()
         seq = self.window_seq
         ack = self.gate.window_ack() if self.fd_window else None
-        payloads = P.window_payloads(self.codec, seq, self.runner.k, states, u, self.exact, self.fd_window, ack)
-        if self.datagrams is None or self.recorder is not None or not self.extensions:
-            for lay, data in payloads:
-                self.transmit(self.codec.message(lay, data))
-        else:
-            # (every window frame is a bench extension, sent now that a host has asked for them)
-            node_bits = self.codec.node << P.NODE_SHIFT
-            for lay, data in payloads:
-                try:
-                    self.datagrams.send(lay.frame_id | node_bits, data, lay.extended, lay.fd)
-                except can.CanError as e:
-                    self._not_sent(lay.frame_id | node_bits, e)
-                    continue
-                self.counters["tx"] += 1
+        for lay, data in P.window_payloads(self.codec, seq, self.runner.k, states, u, self.exact, self.fd_window, ack):
+            self.put(lay, data)
         self.window_seq = (self.window_seq + 1) & 0xFFFF
         self.counters["windows"] += 1
         return seq
