@@ -35,6 +35,9 @@ class SharedBus:
         self.bus = bus
         self.inbox: dict[int, deque] = {n: deque() for n in nodes}
         self.foreign = 0
+        # real time: the loop has just read the bus for every axis, so an axis's poll takes its
+        # inbox without reading the bus again (six axes: one select a loop, not six or more)
+        self.pumped = False
 
     def port(self, node: int) -> AxisBus:
         return AxisBus(self, node)
@@ -57,12 +60,13 @@ class AxisBus:
     def __init__(self, shared: SharedBus, node: int):
         self.shared = shared
         self.box = shared.inbox[node]
+        self.raw = shared.bus   # (what the axis's frames go out on: hil.bus.open.datagram_sender)
 
     def send(self, m: can.Message, timeout: float | None = None) -> None:
         self.shared.bus.send(m, timeout)
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
-        if not self.box:
+        if not self.box and not (self.shared.pumped and not timeout):
             self.shared.pump(timeout or 0.0)
         return self.box.popleft() if self.box else None
 
@@ -199,6 +203,7 @@ def run_realtime(drives: list) -> dict:
     plans = {d.codec.node: RealtimePlan(d, at_instant) for d in drives}
     for d in drives:
         d.place_ticks()
+    shared = drives[0].bus.shared if isinstance(drives[0].bus, AxisBus) else None
     t0 = time.monotonic()
     overruns = 0
     lag_s = 0.0
@@ -209,6 +214,9 @@ def run_realtime(drives: list) -> dict:
         if not live:
             break
         target = min(d.next_tick() for d in live)
+        if shared is not None:
+            shared.pump(0.0)
+            shared.pumped = True
         for d in live:
             d.poll(0.0)
             d.check_watchdog()
@@ -224,6 +232,8 @@ def run_realtime(drives: list) -> dict:
             elif d.unanswered and not d.fallback:
                 k_due = d.unanswered[0][1]
                 target = min(target, k_due if k_due > r.k else r.k + chunk)
+        if shared is not None:
+            shared.pumped = False
         for d in live:
             d.runner.advance_to(target)
         k = target

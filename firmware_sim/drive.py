@@ -79,7 +79,8 @@ class Drive:
         self.link = bench["link"]
         self.limits = bench["drive"]
         self.bus = bus
-        self.datagrams = datagram_sender(bus)   # (udp_multicast: windows sent without a can.Message per frame)
+        # udp_multicast (an axis's share of it too): frames sent without a can.Message each (Drive.put)
+        self.datagrams = datagram_sender(getattr(bus, "raw", bus))
         self.protocol = self.link.get("protocol", P.DEFAULT_PROTOCOL)
         self.codec = P.Codec(bench["node_id"] if node_id is None else node_id, self.protocol)
         self.watchdog_bit = O.watchdog_bit(self.protocol)   # Axis_Error WATCHDOG_TIMER_EXPIRED of the protocol
