@@ -154,10 +154,14 @@ def test_drive_killed_mid_run_host_names_the_silence(netns, tmp_path):
     out, err = kill_mid_run(log, drive, host, "drive", 0.5)
     assert host.returncode == 1, (out, err)
     assert out == ""
+    # one line names the silence, the last; before it the run may have logged a slow answer (a
+    # real-time answer over the allowance is logged with its split, hil.host.axis)
     lines = err.strip().splitlines()
-    assert len(lines) == 1, err
+    errors = [line for line in lines if line.startswith("hil bench: ")]
+    assert len(errors) == 1 and lines[-1] == errors[0], err
+    assert all(line.startswith("window ") and "over the" in line for line in lines[:-1]), err
     assert "Traceback" not in err
-    assert lines[0].startswith("hil bench: ") and "silent for more than 1.0 s" in lines[0]
+    assert "silent for more than 1.0 s" in errors[0]
 
 
 # ------------------------------------------------------------------------------------------ hil tune
