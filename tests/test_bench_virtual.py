@@ -204,7 +204,11 @@ def test_silent_host_leaves_the_drive_in_fallback_still_regulating(watchdog_benc
     assert s["rms_error_after_fallback"] is not None and s["rms_error_after_fallback"] < 5.0
 
 
-def test_clear_errors_leaves_fallback_and_tuning_resumes(watchdog_bench):
+def test_clear_errors_leaves_fallback_and_tuning_resumes():
+    # in lockstep a drive in fallback with its host gone runs on without waiting for answers: 10 s
+    # of scenario leave the host, which reads what was queued meanwhile, the time to clear the errors
+    # before the end (with 3 s the drive sometimes reached its last window first on a slow machine)
+    watchdog_bench = load_bench(CONFIG, [f"bus.channel={_channel()}", "scenario.duration_s=10"])
     drive, host, bus = _silent_after(watchdog_bench, ANSWERED)
     heartbeats = []
     try:
