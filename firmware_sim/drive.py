@@ -199,7 +199,7 @@ class Drive:
         if self.datagrams is None or self.recorder is not None:
             self.transmit(self.codec.message(lay, data))
             return
-        arbitration_id = lay.frame_id | (self.codec.node << P.NODE_SHIFT)
+        arbitration_id = self.codec.id_of(lay)
         if not self.extensions and (lay.extended or P.split_id(arbitration_id)[1] == self.codec.bench_drive_cmd):
             self.counters["withheld"] += 1
             return

@@ -59,7 +59,7 @@ class DriveLink:
         lay = self.codec.layout(name)
         data = lay.packer.encode(signals or {}) if lay.length else b""
         if self.datagrams is not None and not self.on_frame:
-            arbitration_id = lay.frame_id | (self.codec.node << P.NODE_SHIFT)
+            arbitration_id = self.codec.id_of(lay)
             try:
                 self.datagrams.send(arbitration_id, data, lay.extended, lay.fd)
             except can.CanError as e:

@@ -159,7 +159,11 @@ class Codec:
         return self._lay[name]
 
     def arbitration_id(self, name: str) -> int:
-        return self._lay[name].frame_id | (self.node << NODE_SHIFT)
+        return self.id_of(self._lay[name])
+
+    def id_of(self, lay: Layout) -> int:
+        """The arbitration id of layout `lay`'s frames from or to this node."""
+        return lay.frame_id | (self.node << NODE_SHIFT)
 
     def encode(self, name: str, signals: dict | None = None, timestamp: float = 0.0) -> can.Message:
         """A python-can message for `name` with `signals` (clipped values are the caller's job;
@@ -170,7 +174,7 @@ class Codec:
 
     def message(self, lay: Layout, data: bytes, timestamp: float = 0.0) -> can.Message:
         """A python-can message of layout `lay` for this node with payload `data`."""
-        return can.Message(arbitration_id=lay.frame_id | (self.node << NODE_SHIFT), data=data,
+        return can.Message(arbitration_id=self.id_of(lay), data=data,
                            is_extended_id=lay.extended, is_fd=lay.fd, timestamp=timestamp, bitrate_switch=lay.fd)
 
     def message_of(self, frame: can.Message):
