@@ -4,6 +4,7 @@ prediction.load steady | steady-elite) and the adaptation campaign's fixed basel
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from hil.config import build_run
 from hil.runs.simulate import run_closed_loop
@@ -94,20 +95,24 @@ def test_gains_move_half_way_to_the_optimisers_unless_kept():
     assert moved and kept
 
 
-def _cycle_before_step(sets, t_s=0.985):
-    """One tuning cycle of a fresh tuner at t_s on noc (reference 150 -> 100 rad/s at 1 s), the drive
-    settled under the initial gains."""
+def _tuner_cycle(sets, t_s, tuner_name=None):
+    """(the tuner, its cycle): one tuning cycle of a fresh tuner at t_s on noc (reference 150 -> 100
+    rad/s at 1 s) under the initial gains, the drive settled before the step."""
     from firmware_sim.runner import PlantRunner
     from hil.tuner.catscg import Catscg
 
-    cfg = build_run(scenario="noc", seed=1, sets=sets)
+    cfg = build_run(scenario="noc", seed=1, tuner=tuner_name, sets=sets)
     t = cfg["tuner"]
     tuner = Catscg(cfg["motor"], t, cfg["seed"])
     runner = PlantRunner(cfg["motor"], cfg["scenario"], t, cfg["seed"], window_steps=tuner.n_w)
     k = round(t_s / t["dt_s"])
     runner.advance_to(k)
     states, u = runner.window()
-    return tuner.cycle(k, states, u, runner.reference_ahead(tuner.n_ref, tuner.pred_dt))
+    return tuner, tuner.cycle(k, states, u, runner.reference_ahead(tuner.n_ref, tuner.pred_dt))
+
+
+def _cycle_before_step(sets, t_s=0.985):
+    return _tuner_cycle(sets, t_s)[1]
 
 
 def test_transient_horizon_sees_a_step_beyond_the_tuning_period():
@@ -116,10 +121,29 @@ def test_transient_horizon_sees_a_step_beyond_the_tuning_period():
     a = km (u_max + ke w) / (R J) = 1.54e5 rad/s^2 (Table 3, 250 V, 150 rad/s, no inductance), so
     the error costs at least e0^3 / (3 a) = 50^3 / 4.6e5 = 0.27 rad^2 s."""
     long = _cycle_before_step([])
-    short = _cycle_before_step(["tuner.prediction.transient_horizon_s=null", "tuner.prediction.transient_dt_s=null"])
+    short = _cycle_before_step(["tuner.prediction.transient_horizon_s=null", "tuner.prediction.transient_dt_s=null",
+                                "tuner.prediction.settling_horizon_s=null"])
     assert long.extra["transient"] is True and "transient" not in short.extra
     assert long.pred_cost > 0.27
     assert short.pred_cost < 0.01
+
+
+@pytest.mark.parametrize("tuner_name,sets,step_s,settling_steps,transient_steps", [
+    (None, [], 5e-4, 10, 40),   # the default: exponential steps of 500 us
+    ("catscg-euler", ["tuner.prediction.settling_horizon_s=5e-3"], 1.25e-4, 40, 160),   # Euler steps of 125 us
+])
+def test_a_settling_cycle_looks_only_its_settling_horizon_ahead(tuner_name, sets, step_s, settling_steps,
+                                                                 transient_steps):
+    """5 ms after the 1 s step the reference is constant ahead and the speed still tens of rad/s
+    off: the cycle predicts over settling_horizon_s (5 ms), on the transient horizon's steps; 15 ms
+    before the step, over the whole 20 ms transient horizon."""
+    tuner, after = _tuner_cycle(sets, 1.005, tuner_name)
+    header = tuner._ctx_pred   # [pole pairs, step (s), steps, u_min, u_max, mode]: the last prediction's
+    assert after.extra["transient"] is True and after.pred_cost > 0.0
+    assert (header[1], header[2]) == (step_s, settling_steps)
+    tuner, before = _tuner_cycle(sets, 0.985, tuner_name)
+    assert before.extra["transient"] is True
+    assert (tuner._ctx_pred[1], tuner._ctx_pred[2]) == (step_s, transient_steps)
 
 
 def test_transient_cycles_are_the_steps_and_their_settling():

@@ -151,9 +151,12 @@ def test_default_tuner_is_the_period_horizon_reading_and_the_paper_literal_is_on
         paper["prediction"]["keep_unless_better"], paper["identification"]["tau_L_max_Nm"]) == (
         "identified", 0.0, 1.0, None, None, 0.0, 0.05)
     # issue 21: the prediction in long exponential steps; catscg-euler is the same tuner in Euler steps
-    steps = ("integrator", "step_s", "transient_integrator", "transient_step_s", "exponential_loop")
-    assert tuple(default["prediction"][k] for k in steps) == ("exponential", 2e-4, "exponential", 2.5e-4, "euler")
-    assert tuple(paper["prediction"][k] for k in steps) == ("euler", None, "euler", None, "euler")
+    # and a cycle that only settles after a step looks 5 ms ahead, not 20
+    steps = ("integrator", "step_s", "transient_integrator", "transient_step_s", "exponential_loop",
+             "settling_horizon_s")
+    assert tuple(default["prediction"][k] for k in steps) == ("exponential", 2e-4, "exponential", 5e-4, "euler",
+                                                              5e-3)
+    assert tuple(paper["prediction"][k] for k in steps) == ("euler", None, "euler", None, "euler", None)
     euler = build_run(tuner="catscg-euler")["tuner"]
     assert {**euler, "prediction": {k: v for k, v in euler["prediction"].items() if k not in steps}} == {
         **default, "prediction": {k: v for k, v in default["prediction"].items() if k not in steps}}

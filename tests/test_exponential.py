@@ -200,6 +200,10 @@ def test_default_tuner_is_deterministic_and_uses_the_exponential_kernel():
     (["tuner.prediction.step_s=7.5e-5"], "tuner.prediction.step_s"),          # 3 Euler steps: not even
     (["tuner.prediction.step_s=3e-4"], "tuner.prediction.step_s"),            # 5 ms is no whole number of it
     (["tuner.prediction.transient_step_s=3.75e-4"], "tuner.prediction.transient_step_s"),
+    (["tuner.prediction.settling_horizon_s=5.25e-3"], "tuner.prediction.settling_horizon_s"),   # 10.5 steps
+    (["tuner.prediction.settling_horizon_s=2.5e-2"], "tuner.prediction.settling_horizon_s"),    # over 20 ms
+    (["tuner.prediction.transient_horizon_s=null", "tuner.prediction.transient_dt_s=null"],
+     "tuner.prediction.settling_horizon_s"),                                                    # settling what?
 ])
 def test_config_errors_name_the_field(sets, field):
     with pytest.raises(ConfigError, match=field.replace(".", r"\.")):

@@ -117,12 +117,13 @@ TUNER = Fields({
         "exponential_loop": Choice("euler", "continuous"),  # exponential: the loop of dt_s Euler steps, or exact
         "transient_integrator": Choice("euler", "exponential"),  # the transient horizon's
         "transient_step_s": Nullable(POS),            # its exponential step; null = transient_dt_s
+        "settling_horizon_s": Nullable(POS),          # the horizon while the speed settles; null = the transient
         "NP": Nullable(Number(min=4, integer=True)),  # the prediction's population; null = optimizer.NP
         "Gmax": Nullable(Number(min=1, integer=True)),  # its generations; null = optimizer.Gmax
     }, defaults={"constraint": "count", "dt_s": None, "keep_unless_better": 0.0, "keep_margin": 0.0,
                  "load": "identified", "gain_move_fraction": 1.0, "transient_horizon_s": None,
                  "transient_dt_s": None, "integrator": "euler", "step_s": None, "exponential_loop": "euler",
-                 "transient_integrator": "euler", "transient_step_s": None,
+                 "transient_integrator": "euler", "transient_step_s": None, "settling_horizon_s": None,
                  "NP": None, "Gmax": None}),
     "optimizer": Fields({
         "NP": Number(min=4, integer=True), "Gmax": Number(min=1, integer=True),
@@ -229,6 +230,16 @@ def validate_tuner(raw, file="") -> dict:
     if p["transient_horizon_s"] is not None:
         check_ratio(file, "tuner.prediction.transient_horizon_s", p["transient_horizon_s"],
                      p["transient_dt_s"] or pred_dt, "transient_horizon_s", "its step")
+    if p["settling_horizon_s"] is not None:
+        key = "tuner.prediction.settling_horizon_s"
+        if p["transient_horizon_s"] is None:
+            raise ConfigError(file, key, "needs transient_horizon_s (a settling cycle shortens that horizon)")
+        if p["settling_horizon_s"] > p["transient_horizon_s"]:
+            raise ConfigError(file, key, f"{p['settling_horizon_s']} s is longer than transient_horizon_s "
+                              f"({p['transient_horizon_s']} s), the reference a cycle takes")
+        t_step = (p["transient_step_s"] if p["transient_integrator"] == "exponential" else None) \
+            or p["transient_dt_s"] or pred_dt
+        check_ratio(file, key, p["settling_horizon_s"], t_step, "settling_horizon_s", "the transient horizon's step")
     if p["u_min_V"] >= p["u_max_V"]:
         raise ConfigError(file, "tuner.prediction",
                           f"bounds inverted: u_min_V {p['u_min_V']} >= u_max_V {p['u_max_V']}")

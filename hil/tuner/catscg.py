@@ -121,6 +121,13 @@ class Catscg:
         self.tstep_every = round((pred.get("transient_step_s") or pred.get("transient_dt_s") or self.pred_dt)
                                  / self.pred_dt)
         self.n_t_steps = round(self.n_f_transient * self.transient_every / self.tstep_every)
+        # a cycle that only settles after a step (the reference constant ahead, the speed still
+        # off) looks settling_horizon_s ahead on the transient horizon's steps (null: as far as
+        # through a step): 20 ms from a settling state fitted each time to a noisy window
+        # is more wrong for longer (docs/adaptation.md)
+        s_s = pred.get("settling_horizon_s")
+        self.n_settle_f = round(s_s / (self.transient_every * self.pred_dt)) if s_s else self.n_f_transient
+        self.n_settle_t = round(s_s / (self.tstep_every * self.pred_dt)) if s_s else self.n_t_steps
         # each cycle the gains move this fraction of the way from those in force to the
         # optimiser's (1: the paper's loop, take them); below 1 they follow the last few cycles'
         # choices, not the scatter of one cycle's model fitted on 50 us of noisy samples
@@ -252,15 +259,16 @@ class Catscg:
                             h[0], self.pred_dt, h[3], h[4], h[5])
         p[PRED_HEADER + nt:PRED_HEADER + nt + ns] = x0
         ahead = ref[self.n_lead:]   # (lead skipped: the reference is constant anyway)
-        transient = self.n_f_transient > 0 and (varies(ahead) or _settling(ref, x0))
+        step_ahead = self.n_f_transient > 0 and varies(ahead)
+        transient = step_ahead or (self.n_f_transient > 0 and _settling(ref, x0))
         kind, p[5] = self.pred_kind, self._cmode
         if transient and self.transient_mode is not None:
-            ahead, p[1], p[2] = ahead[::self.tstep_every][:self.n_t_steps], self.pred_dt * self.tstep_every, \
-                self.n_t_steps
+            n = self.n_t_steps if step_ahead else self.n_settle_t
+            ahead, p[1], p[2] = ahead[::self.tstep_every][:n], self.pred_dt * self.tstep_every, n
             kind, p[5] = self.exp_kind, self.transient_mode
         elif transient:
-            ahead, p[1], p[2] = ahead[::self.transient_every][:self.n_f_transient], \
-                self.pred_dt * self.transient_every, self.n_f_transient
+            n = self.n_f_transient if step_ahead else self.n_settle_f
+            ahead, p[1], p[2] = ahead[::self.transient_every][:n], self.pred_dt * self.transient_every, n
         elif self.step_every == 1:
             ahead, p[1], p[2] = ahead[:self.n_f], self.pred_dt, self.n_f
         else:
