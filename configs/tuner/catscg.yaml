@@ -4,11 +4,12 @@
 # and a cycle that only settles after a step looking 5 ms ahead instead of 20.
 # Measured (docs/adaptation.md "A cheaper prediction", docs/protocol.md):
 # - quality, seeds 1-30 (hil campaign configs/campaigns/adaptation.yaml): ratios to the commissioned
-#   gains 0.907, 0.940, 0.939, 0.897, 0.220 (noc, doc, payload, thermal, strong-drift; catscg-euler
-#   0.923, 0.942, 0.951, 0.918, 0.239); seeds 31-60 0.902, 0.947, 0.944, 0.903, 0.225 (catscg-euler
-#   0.928, 0.940, 0.966, 0.895, 0.239); Table 4 (hil simulate --runs 30): see docs/adaptation.md;
+#   gains 0.909, 0.930, 0.939, 0.898, 0.228 (noc, doc, payload, thermal, strong-drift; catscg-euler
+#   0.923, 0.942, 0.951, 0.918, 0.239); seeds 31-60 0.907, 0.933, 0.938, 0.898, 0.223 (catscg-euler
+#   0.928, 0.940, 0.966, 0.895, 0.239); Table 4 (hil simulate --runs 30): NOC 25.99, DOC 27.41 (paper
+#   25.07, 28.28); NOC seed 1: ISE 26.00;
 # - speed, in one process beside catscg-euler (benchmarks/bench_simulate.py --tuner catscg --against
-#   catscg-euler, AMD EPYC, 2 vCPUs): cycle p50 0.21-0.22x, p99 0.21-0.28x (docs/adaptation.md).
+#   catscg-euler, AMD EPYC, 2 vCPUs, 8 runs): cycle p50 0.19-0.25x, p99 0.23-0.29x (docs/protocol.md).
 # Each step freezes the commutation at its mid-angle and propagates the PI loop (speed, torque
 # current, integral) as the Euler steps of catscg-euler's prediction would (25 us; through a step
 # 125 us): the exact exponential of the loop chose high kp and lost (docs/adaptation.md), the Euler
