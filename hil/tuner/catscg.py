@@ -308,7 +308,7 @@ class Catscg:
 
     def _needs_lead(self, ref: np.ndarray, x0: np.ndarray) -> bool:
         """Whether the drive moves during the lead enough for predicting it to pay (see lead_when)."""
-        if self.lead_when == "always" or ref.max() != ref.min():
+        if self.lead_when == "always" or varies(ref):   # (one pass in numba: ref.max() != ref.min() took two)
             return True
         return self.lead_when == "transients" and _settling(ref, x0)
 
