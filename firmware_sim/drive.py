@@ -200,8 +200,7 @@ class Drive:
             self.transmit(self.codec.message(lay, data))
             return
         arbitration_id = self.codec.id_of(lay)
-        if not self.extensions and (lay.extended or P.split_id(arbitration_id)[1] == self.codec.bench_drive_cmd):
-            self.counters["withheld"] += 1
+        if self._withholds(arbitration_id, lay.extended):
             return
         try:
             self.datagrams.send(arbitration_id, data, lay.extended, lay.fd)
@@ -214,8 +213,7 @@ class Drive:
         """Put a frame on the bus. A frame the bus refuses (a full transmit queue, a dropped
         datagram) is lost and counted, as on a real controller: the firmware loop goes on. An
         extension frame before any host has spoken the extensions is withheld (counted)."""
-        if not self.extensions and (m.is_extended_id or P.split_id(m.arbitration_id)[1] == self.codec.bench_drive_cmd):
-            self.counters["withheld"] += 1
+        if self._withholds(m.arbitration_id, m.is_extended_id):
             return
         try:
             self.bus.send(m)
@@ -225,6 +223,14 @@ class Drive:
             self._not_sent(m.arbitration_id, e)
             return
         self.counters["tx"] += 1
+
+    def _withholds(self, arbitration_id: int, extended: bool) -> bool:
+        """Whether this frame is an extension (an extended id, or Bench_Drive's command) before any
+        host has spoken the extensions: then it is withheld and counted."""
+        if not self.extensions and (extended or P.split_id(arbitration_id)[1] == self.codec.bench_drive_cmd):
+            self.counters["withheld"] += 1
+            return True
+        return False
 
     def _not_sent(self, arbitration_id: int, e: can.CanError) -> None:
         self.counters["tx_errors"] += 1
