@@ -46,6 +46,7 @@ cfg, way = json.loads(sys.argv[1]), sys.argv[2]
 ours, peer = open_can(cfg), can.Bus(**cfg)   # two processes' worth of sockets: ours drops its own datagrams
 if way == "after-reading":                   # the fallback where the kernel takes no filter (IPv6)
     ours._multicast = NoEcho(ours._multicast._transport)
+    del ours.recv                            # (python-can's recv, through NoEcho: not OwnSender's DatagramReceiver)
 same = can.Message(arbitration_id=0x001, data=bytes(8), is_extended_id=False)   # sent 20 times, byte-equal
 for i in range(30):
     ours.send(can.Message(arbitration_id=0x009, data=i.to_bytes(8, "little"), is_extended_id=False))
@@ -127,3 +128,69 @@ def test_a_window_frame_sent_as_a_datagram_is_the_bytes_python_can_sends(netns):
     assert out["same_bytes"] == [True] * 8 and out["virtual"]
     assert len(out["got"]) == 16 and all(a == b for a, b in zip(out["got"][::2], out["got"][1::2], strict=True))
     assert {g[3] for g in out["got"]} == {True, False} and {g[2] for g in out["got"]} == {True, False}
+
+
+RECEIVER_CODE = r"""
+import json, socket, sys, time
+import can
+from hil.bus.open import open_can
+cfg = json.loads(sys.argv[1])
+ours, plain, peer = open_can(cfg), can.Bus(**cfg), can.Bus(**cfg)
+classic = open_can({**cfg, "fd": False})
+FIELDS = ("arbitration_id", "is_extended_id", "is_remote_frame", "is_error_frame", "channel", "dlc", "is_fd",
+          "bitrate_switch", "error_state_indicator")
+sent = [can.Message(arbitration_id=0x069, data=bytes(range(8)), is_extended_id=False),
+        can.Message(arbitration_id=0x1FA00123, data=bytes(range(64)), is_extended_id=True, is_fd=True,
+                    bitrate_switch=True),
+        can.Message(arbitration_id=0x07D, data=bytes(12), is_fd=True, error_state_indicator=True,
+                    is_extended_id=False),
+        can.Message(arbitration_id=0x061, is_remote_frame=True, dlc=8, is_extended_id=False),
+        can.Message(arbitration_id=0x123, data=b"", is_extended_id=False)]
+for m in sent:
+    peer.send(m)
+def drain(recv, n):
+    got, end = [], time.monotonic() + 2.0
+    while time.monotonic() < end and len(got) < n:
+        m = recv(0.2)
+        if m is not None:
+            got.append(m)
+    return got
+mine, theirs = drain(ours.recv, len(sent)), drain(lambda t: can.BusABC.recv(plain, t), len(sent))
+classic_ids = [m.arbitration_id for m in drain(classic.recv, len(sent))]
+t0 = time.monotonic(); idle = ours.recv(0.05); waited = time.monotonic() - t0
+junk = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+junk.sendto(b"\x93no frame", (cfg["channel"], cfg["port"]))
+try:
+    ours.recv(1.0)
+    junk_error = None
+except can.CanOperationError as e:
+    junk_error = str(e)
+print(json.dumps({
+    "reader": type(ours.recv.__self__).__name__,
+    "same": [[getattr(a, k) for k in FIELDS] + [a.data.hex()] == [getattr(b, k) for k in FIELDS] + [b.data.hex()]
+             for a, b in zip(mine, theirs, strict=True)],
+    "n": [len(mine), len(theirs)], "stamp_gap_s": max(abs(a.timestamp - b.timestamp) for a, b in zip(mine, theirs)),
+    "stamp_age_s": time.time() - mine[0].timestamp,
+    "idle": idle is None, "waited_s": waited, "junk": junk_error,
+    "classic_ids": classic_ids}))
+for b in (ours, plain, peer, classic):
+    b.shutdown()
+"""
+
+
+def test_a_udp_multicast_bus_opened_here_reads_the_frames_python_can_reads(netns):
+    """open_can's udp_multicast bus reads with its DatagramReceiver (one C call a frame): every frame
+    another process sends (classic, FD with BRS and ESI, 29-bit, remote, empty) is the can.Message
+    python-can's own recv makes of it, the kernel's receive time its timestamp; a timeout gives
+    None after the timeout, a datagram that is no frame raises as python-can's recv does, and a
+    classic bus leaves the FD frames out."""
+    r = subprocess.run([str(ROOT / "scripts/netns-bus.sh"), "exec", netns, sys.executable, "-c", RECEIVER_CODE,
+                        json.dumps(NETNS_BUS)], capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert out["reader"] == "DatagramReceiver"
+    assert out["n"] == [5, 5] and out["same"] == [True] * 5
+    assert out["stamp_gap_s"] < 0.05 and 0 <= out["stamp_age_s"] < 60
+    assert out["idle"] and out["waited_s"] >= 0.04
+    assert out["junk"] is not None and "could not unpack" in out["junk"]
+    assert out["classic_ids"] == [0x069, 0x061, 0x123]

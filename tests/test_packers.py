@@ -141,6 +141,27 @@ def test_decode_equals_cantools_for_random_payloads(protocol, name):
     assert decoded > FRAMES // 2
 
 
+FD_MESSAGES = [(p, n) for p, n in MESSAGES if P.database(p).get_message_by_name(n).length > 8]
+
+
+@pytest.mark.parametrize("protocol,name", FD_MESSAGES)
+def test_an_fd_message_decodes_in_one_call_to_the_per_signal_values(protocol, name):
+    """A CAN FD message (tens of signals) decodes through its field table, one numba call a frame;
+    the values are those of the per-signal decoders, bit for bit and of the same type (cantools'
+    agreement is the test above)."""
+    packer = P.layout(name, protocol).packer
+    assert packer._fast is not None
+    rng = np.random.default_rng(zlib.crc32((protocol + name).encode()) + 2)
+    for _ in range(2000):
+        data = rng.integers(0, 256, packer.length, dtype=np.uint8).tobytes()
+        word = int.from_bytes(data, "little")
+        mux = None if packer.mux is None else packer._mux_decode(word)
+        if mux is not None and mux not in packer._by_mux:
+            continue
+        sel = packer._common if packer.mux is None else packer._by_mux[mux]
+        assert _same(packer.decode(data), {n: dec(word) for n, _enc, dec in sel}), (name, data.hex())
+
+
 def test_encode_refuses_missing_extra_and_undefined_mux_like_cantools():
     packer, m = P.layout("Bench_Host").packer, DB.get_message_by_name("Bench_Host")
     for values in ({"Host_Mux": 1}, {"Host_Mux": 1, "Gains_Seq": 3, "Host_Counter": 1}, {"Host_Mux": 7, "Gains_Seq": 3},

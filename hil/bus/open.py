@@ -20,11 +20,13 @@ from __future__ import annotations
 import collections
 import ctypes
 import logging
+import select
 import socket
 import struct
 import time
 
 import can
+import msgpack
 
 from hil import slower
 
@@ -169,6 +171,54 @@ class DatagramSender:
         return around
 
 
+class DatagramReceiver:
+    """bus.recv for python-can's udp_multicast bus (IPv4, OwnSender's) without BusABC.recv's loop
+    and can.Message's checks: a poll (none with timeout 0) and a recvmsg on the group socket, kept
+    non-blocking, where python-can's recv makes a select.select and a recvmsg (about 20 us a frame
+    less here, at the 3,200 frames/s of six axes). Each frame
+    is the can.Message python-can's recv makes of the datagram: the same fields, the kernel's
+    receive time (SO_TIMESTAMPNS) its timestamp. A frame the DBC does not admit is the codec's to
+    reject and count; a datagram that is no python-can frame raises can.CanOperationError, as
+    python-can's recv does."""
+
+    def __init__(self, bus: can.BusABC, transport):
+        from can.interfaces.udp_multicast.bus import CanProtocol
+        self._socket = transport._socket
+        self._socket.setblocking(False)   # (OwnSender sends through a socket of its own)
+        self._poll = select.poll()
+        self._poll.register(self._socket, select.POLLIN)
+        self._size, self._ancillary = transport.max_buffer, transport.received_ancillary_buffer_size
+        self._stamp = struct.Struct(transport.received_timestamp_struct).unpack
+        self._fd = bus.protocol == CanProtocol.CAN_FD
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        """The next frame, or None after timeout (s; None: wait) without one."""
+        end = None if timeout is None else time.monotonic() + timeout
+        left = timeout
+        while True:
+            if (left is None or left > 0.0) and not self._poll.poll(None if left is None else left * 1e3):
+                return None
+            try:
+                data, ancillary, _flags, _sender = self._socket.recvmsg(self._size, self._ancillary)
+            except BlockingIOError:   # (nothing there: timeout 0, or the frame polled for went to another reader)
+                if end is None or (left := end - time.monotonic()) > 0.0:
+                    continue
+                return None
+            except OSError as e:
+                raise can.CanOperationError(f"Failed to receive from IP/UDP socket: {e}") from e
+            try:
+                seconds, nanoseconds = self._stamp(ancillary[0][2])
+                fields = msgpack.unpackb(data, raw=False)
+                fields["timestamp"] = seconds + nanoseconds * 1.0e-9
+                m = can.Message(check=False, **fields)
+            except Exception as e:
+                raise can.CanOperationError("could not unpack received message") from e
+            if self._fd or not m.is_fd:   # (an FD frame on a classic bus is not this bus's: python-can drops it)
+                return m
+            if end is not None:
+                left = max(0.0, end - time.monotonic())
+
+
 def datagram_sender(bus: can.BusABC) -> DatagramSender | None:
     """A DatagramSender for python-can's own udp_multicast bus (as open_can opens it), None for any
     other bus (virtual, SocketCAN, a fault layer or a shared bus in front of it)."""
@@ -178,11 +228,10 @@ def datagram_sender(bus: can.BusABC) -> DatagramSender | None:
 
 def open_can(config: dict) -> can.BusABC:
     """can.Bus(**config); a udp_multicast bus's socket with a RECEIVE_BUFFER_BYTES receive buffer,
-    and without this process's own datagrams (OwnSender on IPv4, else NoEcho). Under HIL_SLOWER
+    and without this process's own datagrams (OwnSender on IPv4, else NoEcho), read by a
+DatagramReceiver where OwnSender's kernel filter drops them. Under HIL_SLOWER
     (hil.slower) the bus pays the thread's stretch before each send and each receive."""
     bus = can.Bus(**config)
-    if slower.FACTOR > 1.0:
-        _stretched(bus)
     transport = getattr(bus, "_multicast", None)   # (python-can's udp_multicast)
     sock = getattr(transport, "_socket", None)
     if isinstance(sock, socket.socket):
@@ -192,6 +241,11 @@ def open_can(config: dict) -> can.BusABC:
             log.warning("udp_multicast: receive buffer of %d bytes refused (%s): frames may be dropped under load",
                         RECEIVE_BUFFER_BYTES, e)
         bus._multicast = _without_echoes(transport, sock)
+        if isinstance(bus._multicast, OwnSender) and transport.timestamp_nanosecond:
+            # (the group socket is OwnSender's to read only: its sends go through a socket of their own)
+            bus.recv = DatagramReceiver(bus, transport).recv
+    if slower.FACTOR > 1.0:
+        _stretched(bus)
     return bus
 
 

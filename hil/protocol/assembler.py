@@ -4,6 +4,7 @@ window_frames sends them) and yields complete windows, counting what the bus los
 
 from __future__ import annotations
 
+import operator
 from dataclasses import dataclass
 
 import numpy as np
@@ -14,6 +15,9 @@ MAX_CLASSIC_SAMPLES = 11
 FD_PART0_SAMPLES = 6             # Capture_FD: samples 0-5 in part 0, 6-10 in part 1
 _SAMPLE_FIELDS = ("Theta_Rel", "Speed", "Ia", "Ib", "Voltage")
 _FD_NAMES = [[f"S{k}_{name}" for name in _SAMPLE_FIELDS] for k in range(MAX_CLASSIC_SAMPLES)]
+# the signals of Capture_FD samples first..last-1 (five or more), flattened: one C call reads them
+_FD_GETTERS = {(a, b): operator.itemgetter(*[n for k in range(a, b) for n in _FD_NAMES[k]])
+               for a in (0, FD_PART0_SAMPLES) for b in range(a + 1, MAX_CLASSIC_SAMPLES + 1)}
 Frame = object   # (hil.protocol.codec.Frame: this module is imported by the codec, so it does not import it)
 
 
@@ -120,10 +124,9 @@ class WindowAssembler:
             self._inferred = None
             n1 = int(s["Fd_N_Samples"])
             self._window_frames = 2
-            rows = {k: tuple(s[n] for n in _FD_NAMES[k]) for k in range(min(n1, FD_PART0_SAMPLES))}
             self._cur = {"seq": s["Fd_Window_Seq"], "end": int(s["Fd_End_Sample"]), "n1": n1,
-                         "clip": s["Fd_Clip_Flags"], "rows": rows, "theta_end": None, "integral": None,
-                         "exact": False, "fd": True}
+                         "clip": s["Fd_Clip_Flags"], "rows": {}, "theta_end": None, "integral": None,
+                         "exact": False, "fd": True, "part0": _fd_values(s, 0, min(n1, FD_PART0_SAMPLES))}
             return None
         c = self._cur
         seq = s["Fd_End_Window_Seq"]
@@ -137,15 +140,20 @@ class WindowAssembler:
             self._recent.add(key)
             return None
         self._recent.add(key)
-        for k in range(FD_PART0_SAMPLES, c["n1"]):
-            c["rows"][k] = tuple(s[n] for n in _FD_NAMES[k])
-        c["theta_end"], c["integral"] = s["Fd_Theta_End"], s["Fd_Integral"]
-        c["fine"] = (s["Fd_Ia_Fine"], s["Fd_Ib_Fine"])
-        rows = c["rows"]
-        c["rows"] = {k: (r[0], r[1], r[2], r[3], None, r[4]) for k, r in rows.items()}
-        return self._complete()
+        self._cur = None
+        n1 = c["n1"]
+        # samples' Theta_Rel, Speed, Ia, Ib, Voltage, row by row (_SAMPLE_FIELDS)
+        values = np.array(c["part0"] + _fd_values(s, FD_PART0_SAMPLES, n1)).reshape(n1, 5)
+        states = np.empty((n1, 5))
+        states[:, 0] = s["Fd_Theta_End"] + values[:, 0]
+        states[:, 1:4] = values[:, 1:4]
+        states[:, 4] = s["Fd_Integral"]
+        states[-1, 2:4] += (s["Fd_Ia_Fine"], s["Fd_Ib_Fine"])   # the window ends on currents to 1.25 mA
+        return Window(seq=c["seq"], end_sample=c["end"], states=states, u=values[:-1, 4].copy(),
+                      clip_flags=c["clip"])
 
     def _complete(self) -> Window | None:
+        """The window being assembled (classic or exact frames), once every frame is in."""
         c = self._cur
         n1 = c["n1"]
         if len(c["rows"]) < n1 or (not c["exact"] and c["theta_end"] is None):
@@ -166,6 +174,7 @@ class WindowAssembler:
         return Window(seq=c["seq"], end_sample=c["end"], states=states, u=u, clip_flags=c["clip"])
 
     def _abandon(self) -> None:
+        """The window being assembled will not complete: its missing frames counted lost."""
         c = self._cur
         if c is not None:
             expected = c["n1"] + (0 if c["exact"] else 1)
@@ -186,3 +195,8 @@ class WindowAssembler:
         """Sequence numbers of windows found incomplete since the last call (never tuned on)."""
         out, self._incomplete = self._incomplete, []
         return out
+
+
+def _fd_values(signals: dict, first: int, last: int) -> list:
+    """The values of Capture_FD samples first..last-1 (their _SAMPLE_FIELDS), in order."""
+    return list(_FD_GETTERS[first, last](signals)) if last > first else []

@@ -161,6 +161,12 @@ class MessagePacker:
         self._common = tuple(codecs[f.name] for f in common)
         self._by_mux = {k: tuple(codecs[f.name] for f in common + v) for k, v in by_mux.items()}
         self._mux_decode = self.fields[self.mux.name].decoder() if self.mux else None
+        # a CAN FD message (tens of signals a frame) decodes in one numba call: per selection,
+        # the signals' names, table and which of them decode to int
+        self._fast = None
+        if self.length > 8 and all(f.kind != "int" or f.length <= 53 for f in fields):
+            self._fast = {k: _FieldTable(tuple(self.fields[c[0]] for c in sel))
+                          for k, sel in ([(None, self._common)] if self.mux is None else self._by_mux.items())}
 
     def _selected(self, mux_value) -> tuple:
         try:
@@ -195,12 +201,72 @@ class MessagePacker:
     def decode(self, data: bytes) -> dict:
         """Signals of a payload of exactly `length` bytes (the caller checks the length)."""
         word = int.from_bytes(data, "little")
+        if self._fast is not None:
+            table = self._fast.get(None if self.mux is None else self._mux_decode(word))
+            if table is None:
+                self._selected(self._mux_decode(word))   # (raises: a multiplexer value not defined)
+            return table.decode(data)
         sel = self._common if self.mux is None else self._selected(self._mux_decode(word))
         return {name: dec(word) for name, _enc, dec in sel}
 
     def rows_packer(self, names: tuple[str, ...]) -> RowsPacker:
         """A packer of many frames of this message carrying the signals `names` (and the mux)."""
         return RowsPacker(self, names)
+
+
+class _FieldTable:
+    """The signals of one selection of an FD message, decoded in one numba call (_unpack_fields)
+    to the values the per-signal decoders give, bit for bit (tests/test_packers.py)."""
+
+    _KIND = {"int": 0, "f32": 1, "f64": 2}
+
+    def __init__(self, fields: tuple[Field, ...]):
+        self.names = tuple(f.name for f in fields)
+        self._bits = np.array([(f.start, f.length, f.signed, self._KIND[f.kind]) for f in fields],
+                              dtype=np.int64).reshape(len(fields), 4)
+        self._linear = np.array([(f.scale, f.offset) for f in fields], dtype=np.float64).reshape(len(fields), 2)
+        self._integral = tuple(i for i, f in enumerate(fields) if f.integral)
+        self._out = np.empty(len(fields))
+
+    def decode(self, data: bytes) -> dict:
+        _unpack_fields(np.frombuffer(data, dtype=np.uint8), self._bits, self._linear, self._out)
+        values = self._out.tolist()
+        for i in self._integral:
+            values[i] = int(values[i])
+        return dict(zip(self.names, values, strict=True))
+
+
+@nb.njit(cache=True)
+def _unpack_fields(buf, bits, linear, out):
+    """out[i]: the physical value of field i (bits[i] = start bit, length, signed, kind 0 int /
+    1 f32 / 2 f64; linear[i] = scale, offset) of a little-endian payload."""
+    word = np.zeros(1, dtype=np.uint64)
+    f64 = word.view(np.float64)
+    f32 = word.view(np.float32)   # (little-endian: f32[0] is the word's low 32 bits)
+    for i in range(bits.shape[0]):
+        start, n, signed, kind = bits[i, 0], bits[i, 1], bits[i, 2], bits[i, 3]
+        first, shift = start >> 3, start & 7
+        raw = np.uint64(0)
+        for j in range((shift + n + 7) >> 3):
+            at = j * 8 - shift
+            b = np.uint64(buf[first + j])
+            if at < 0:
+                raw |= b >> np.uint64(-at)
+            elif at < 64:
+                raw |= b << np.uint64(at)
+        if n < 64:
+            raw &= (np.uint64(1) << np.uint64(n)) - np.uint64(1)
+        if kind == 0:
+            if signed and n < 64 and (raw >> np.uint64(n - 1)) & np.uint64(1):
+                v = float(np.int64(raw) - (np.int64(1) << np.int64(n)))
+            elif signed:
+                v = float(np.int64(raw))
+            else:
+                v = float(raw)
+            out[i] = v * linear[i, 0] + linear[i, 1]
+        else:
+            word[0] = raw
+            out[i] = f32[0] if kind == 1 else f64[0]
 
 
 class RowsPacker:
