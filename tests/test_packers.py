@@ -146,12 +146,13 @@ FD_MESSAGES = [(p, n) for p, n in MESSAGES if P.database(p).get_message_by_name(
 
 @pytest.mark.parametrize("protocol,name", FD_MESSAGES)
 def test_an_fd_message_decodes_in_one_call_to_the_per_signal_values(protocol, name):
-    """A CAN FD message (tens of signals) decodes through its field table, one numba call a frame;
-    the values are those of the per-signal decoders, bit for bit and of the same type (cantools'
-    agreement is the test above)."""
+    """A CAN FD message (tens of signals) decodes and encodes through its field table, one numba
+    call a frame: the values are those of the per-signal decoders, bit for bit and of the same
+    type, and the payload that of the per-signal encoders (cantools' agreement: the tests above)."""
     packer = P.layout(name, protocol).packer
     assert packer._fast is not None
     rng = np.random.default_rng(zlib.crc32((protocol + name).encode()) + 2)
+    packed = 0
     for _ in range(2000):
         data = rng.integers(0, 256, packer.length, dtype=np.uint8).tobytes()
         word = int.from_bytes(data, "little")
@@ -159,7 +160,16 @@ def test_an_fd_message_decodes_in_one_call_to_the_per_signal_values(protocol, na
         if mux is not None and mux not in packer._by_mux:
             continue
         sel = packer._common if packer.mux is None else packer._by_mux[mux]
-        assert _same(packer.decode(data), {n: dec(word) for n, _enc, dec in sel}), (name, data.hex())
+        values = packer.decode(data)
+        assert _same(values, {n: dec(word) for n, _enc, dec in sel}), (name, data.hex())
+        try:   # and back: the table packs what the per-signal encoders pack (what they refuse, it leaves to them)
+            want = sum(enc(values[n]) for n, enc, _dec in sel).to_bytes(packer.length, "little")
+        except PackError:
+            want = None
+        got = packer._fast[mux].encode(values, packer.length)
+        assert got == want or (got is None and any(packer.fields[n].choices for n in values)), (name, data.hex())
+        packed += got is not None
+    assert packed > 100
 
 
 def test_encode_refuses_missing_extra_and_undefined_mux_like_cantools():

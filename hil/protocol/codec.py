@@ -304,11 +304,14 @@ def _fd_window(codec: Codec, seq: int, end_sample: int, n1: int, values: np.ndar
     part1 = {"Fd_Part": 1, "Fd_End_Window_Seq": seq & 0xFFFF, "Fd_Theta_End": round(theta_end % TWO_PI, 4) % 6.5535,
              "Fd_Integral": float(states[-1, 4]), "Fd_Ia_Fine": _fine(float(states[-1, 2]), "Ia"),
              "Fd_Ib_Fine": _fine(float(states[-1, 3]), "Ib")}
-    for k in range(MAX_CLASSIC_SAMPLES):
-        (part0 if k < FD_PART0_SAMPLES else part1).update(zip(_FD_NAMES[k], rows[k].tolist(), strict=True))
+    flat = rows.ravel().tolist()
+    cut = 5 * FD_PART0_SAMPLES
+    part0.update(zip(_FD_FLAT[:cut], flat[:cut], strict=True))
+    part1.update(zip(_FD_FLAT[cut:], flat[cut:], strict=True))
     return [(lay, lay.packer.encode(part0)), (lay, lay.packer.encode(part1))]
 
 
+_FD_FLAT = [n for names in _FD_NAMES for n in names]   # (every sample's signals, in the order of rows.ravel())
 _RANGES = {name: signal_range("Bench_Drive", name) for name in _SAMPLE_FIELDS}
 _LO = np.array([_RANGES[n][0] for n in _SAMPLE_FIELDS])
 _HI = np.array([_RANGES[n][1] for n in _SAMPLE_FIELDS])

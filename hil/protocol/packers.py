@@ -16,6 +16,7 @@ signals decode to int, scaled ones to float.
 from __future__ import annotations
 
 import math
+import operator
 import struct
 from dataclasses import dataclass
 
@@ -181,6 +182,12 @@ class MessagePacker:
 
     def encode(self, values: dict) -> bytes:
         """Payload of the message for `values` (exactly the signals the multiplexer selects)."""
+        if self._fast is not None:
+            table = self._fast.get(None if self.mux is None else values.get(self.mux.name))
+            data = None if table is None else table.encode(values, self.length)
+            if data is not None:
+                return data
+            # (else the signals one by one: they name what is wrong, or pack a value the table leaves to them)
         if self.mux is None:
             sel = self._common
         else:
@@ -227,6 +234,27 @@ class _FieldTable:
         self._linear = np.array([(f.scale, f.offset) for f in fields], dtype=np.float64).reshape(len(fields), 2)
         self._integral = tuple(i for i, f in enumerate(fields) if f.integral)
         self._out = np.empty(len(fields))
+        self._get = operator.itemgetter(*self.names) if len(fields) > 1 else lambda v: (v[self.names[0]],)
+        # what a value may be: [minimum, maximum] widened by a millionth of a step, and the raw
+        # values its bits hold; a field with a value table (values outside the range allowed) is
+        # left to its own encoder
+        self._limits = np.array([(*f.limits(), *f.raw_limits) if not f.choices else (np.nan,) * 4
+                                 for f in fields], dtype=np.float64).reshape(len(fields), 4)
+
+    def encode(self, values: dict, length: int) -> bytes | None:
+        """The payload of exactly these signals' values, or None when one is missing, extra, out of
+        range or no number (the per-signal encoders then say which)."""
+        if len(values) != len(self.names):
+            return None
+        try:
+            v = np.array(self._get(values))
+        except (KeyError, TypeError, ValueError):
+            return None
+        if v.dtype.kind not in "fiub":   # (a string, None, an object: no number)
+            return None
+        v = v.astype(np.float64, copy=False)
+        buf = np.zeros(length, dtype=np.uint8)
+        return buf.tobytes() if _pack_fields(v, self._bits, self._linear, self._limits, buf) else None
 
     def decode(self, data: bytes) -> dict:
         _unpack_fields(np.frombuffer(data, dtype=np.uint8), self._bits, self._linear, self._out)
@@ -267,6 +295,45 @@ def _unpack_fields(buf, bits, linear, out):
         else:
             word[0] = raw
             out[i] = f32[0] if kind == 1 else f64[0]
+
+
+@nb.njit(cache=True)
+def _pack_fields(values, bits, linear, limits, buf):
+    """Each field's bits of values[i] into the little-endian payload buf (zeros); False at the
+    first value out of limits[i] (lo, hi, raw lo, raw hi; NaN: not for the table), no number, or
+    no float32 (as the per-signal encoders refuse it)."""
+    word = np.zeros(1, dtype=np.uint64)
+    f64 = word.view(np.float64)
+    f32 = word.view(np.float32)
+    for i in range(bits.shape[0]):
+        start, n, kind = bits[i, 0], bits[i, 1], bits[i, 3]
+        v = values[i]
+        lo, hi = limits[i, 0], limits[i, 1]
+        if np.isnan(lo) or v < lo or v > hi:
+            return False
+        if kind == 0:
+            scale, offset = linear[i, 0], linear[i, 1]
+            r = np.rint(v) if scale == 1.0 and offset == 0.0 else np.rint((v - offset) / scale)
+            if not np.isfinite(r) or not (limits[i, 2] <= r <= limits[i, 3]):
+                return False
+            raw = np.uint64(np.int64(r))
+        elif kind == 1:
+            word[0] = np.uint64(0)
+            f32[0] = v
+            if np.isinf(f32[0]) and not np.isinf(v):
+                return False   # (beyond float32: struct refuses it)
+            raw = word[0]
+        else:
+            f64[0] = v
+            raw = word[0]
+        if n < 64:
+            raw &= (np.uint64(1) << np.uint64(n)) - np.uint64(1)
+        first, shift = start >> 3, start & 7
+        for j in range((shift + n + 7) >> 3):
+            at = j * 8 - shift
+            b = raw >> np.uint64(at) if at >= 0 else raw << np.uint64(-at)
+            buf[first + j] |= np.uint8(b & np.uint64(0xFF))
+    return True
 
 
 class RowsPacker:
