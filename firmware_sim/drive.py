@@ -404,7 +404,9 @@ class Drive:
 
     def _warm_window(self) -> None:
         """Encode one window unsent, so the first real one is not slowed by first-call costs
-        (a BLDC drive's: the DC motor is identified open loop, with no capture windows)."""
+        (a BLDC drive's: the DC motor is identified open loop, with no capture windows), and load
+        the kernels that decode the host's FD answers."""
+        self.codec.warm()
         if self.runner.plant.kind != "bldc":
             return
         states, u = self.runner.window()

@@ -7,6 +7,8 @@ window's numba row packer against cantools' encode of each row."""
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 import zlib
 
 import cantools
@@ -218,3 +220,15 @@ def test_row_packer_refuses_unclipped_values_and_undefined_mux():
         rows.pack(np.array([0]), np.array([[0.0, 300.0, 0.0, 0.0, 0.0]]))
     with pytest.raises(PackError, match="multiplexer value 11"):
         rows.pack(np.array([11]), np.zeros((1, 5)))
+
+
+def test_a_codec_warms_its_fd_kernels_before_the_first_frame():
+    """Codec.warm (a real-time side calls it before its first window) loads both FD kernels, whose
+    first call would otherwise fall in the first answer (tens of ms: hil.host.allowance then
+    raised the allowance to its cap, and 17 % of six axes' gains took effect late)."""
+    code = ("from hil.protocol import codec as P, packers as K; "
+            "before = [bool(f.signatures) for f in (K._unpack_fields, K._pack_fields)]; "
+            "P.Codec(1).warm(); print(before, [bool(f.signatures) for f in (K._unpack_fields, K._pack_fields)])")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split("] [") == ["[False, False", "True, True]\n"]

@@ -122,6 +122,7 @@ class Host:
     def start(self) -> None:
         self.link.start_heartbeat(self.link_cfg["host_heartbeat_period_s"])
         self._announce_numbering()
+        self.link.codec.warm()   # (its kernels' first calls, before the first window: not counted in an answer)
         if self.allowance is not None:
             self._use_allowance(self.allowance.measure(self.tuner))
         self.link.send("Set_Axis_State", {"Axis_Requested_State": P.CLOSED_LOOP})

@@ -158,6 +158,12 @@ class Codec:
     def layout(self, name: str) -> Layout:
         return self._lay[name]
 
+    def warm(self) -> None:
+        """Load the numba kernels of this protocol's CAN FD messages (MessagePacker.warm): for a
+        real-time side, before its first frame."""
+        for lay in self._lay.values():
+            lay.packer.warm()
+
     def arbitration_id(self, name: str) -> int:
         return self.id_of(self._lay[name])
 

@@ -169,6 +169,13 @@ class MessagePacker:
             self._fast = {k: _FieldTable(tuple(self.fields[c[0]] for c in sel))
                           for k, sel in ([(None, self._common)] if self.mux is None else self._by_mux.items())}
 
+    def warm(self) -> None:
+        """Run the FD field tables' numba kernels once (a zero payload, decoded and packed again):
+        their first call loads them from numba's cache (about 7 ms each here), which a real-time
+        side pays before its first frame, not in it."""
+        for table in (self._fast or {}).values():
+            table.encode(table.decode(bytes(self.length)), self.length)
+
     def _selected(self, mux_value) -> tuple:
         try:
             return self._by_mux[mux_value]
