@@ -13,6 +13,9 @@ dropped each again. On IPv4 open_can sends through a socket of the process's own
 port) and gives the group's socket a classic BPF filter that drops, in the kernel, every datagram
 from that port (OwnSender): the process is never woken for its own frames. Where the filter cannot
 be attached (IPv6, where it is not measured here), NoEcho drops them after reading them.
+
+Frames go out (DatagramSender) and come in (DatagramReceiver, where OwnSender's filter is on) as
+python-can's own datagrams, without python-can's per-frame Python around them.
 """
 
 from __future__ import annotations
