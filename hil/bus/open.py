@@ -177,12 +177,12 @@ class DatagramSender:
 class DatagramReceiver:
     """bus.recv for python-can's udp_multicast bus (IPv4, OwnSender's) without BusABC.recv's loop
     and can.Message's checks: a poll (none with timeout 0) and a recvmsg on the group socket, kept
-    non-blocking, where python-can's recv makes a select.select and a recvmsg (about 20 us a frame
-    less here, at the 3,200 frames/s of six axes). Each frame
-    is the can.Message python-can's recv makes of the datagram: the same fields, the kernel's
-    receive time (SO_TIMESTAMPNS) its timestamp. A frame the DBC does not admit is the codec's to
-    reject and count; a datagram that is no python-can frame raises can.CanOperationError, as
-    python-can's recv does."""
+    non-blocking, where python-can's recv makes a select.select and a recvmsg (12-15 us a frame
+    less here, at the 3,200 frames/s of six axes: docs/protocol.md). Each frame is the can.Message
+    python-can's recv makes of the datagram: the same fields, the kernel's receive time
+    (SO_TIMESTAMPNS) its timestamp. A frame the DBC does not admit is the codec's to reject and
+    count; a datagram that is no python-can frame raises can.CanOperationError, as python-can's
+    recv does."""
 
     def __init__(self, bus: can.BusABC, transport):
         from can.interfaces.udp_multicast.bus import CanProtocol
@@ -232,8 +232,8 @@ def datagram_sender(bus: can.BusABC) -> DatagramSender | None:
 def open_can(config: dict) -> can.BusABC:
     """can.Bus(**config); a udp_multicast bus's socket with a RECEIVE_BUFFER_BYTES receive buffer,
     and without this process's own datagrams (OwnSender on IPv4, else NoEcho), read by a
-DatagramReceiver where OwnSender's kernel filter drops them. Under HIL_SLOWER
-    (hil.slower) the bus pays the thread's stretch before each send and each receive."""
+    DatagramReceiver where OwnSender's kernel filter drops them. Under HIL_SLOWER (hil.slower) the
+    bus pays the thread's stretch before each send and each receive."""
     bus = can.Bus(**config)
     transport = getattr(bus, "_multicast", None)   # (python-can's udp_multicast)
     sock = getattr(transport, "_socket", None)

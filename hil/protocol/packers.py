@@ -5,7 +5,8 @@ packers against `Message.encode` / `Message.decode` for random values of every s
 message); what it costs per call (about 40 us to encode an 8-byte frame) is paid here once, when
 the DBC loads: each signal becomes a (shift, mask, scale, offset) record, and a frame is one
 little-endian integer assembled from them. `RowsPacker` packs many frames of one message (the
-capture window) in one numba call.
+capture window) in one numba call, and a CAN FD message's tens of signals are decoded and
+encoded by one numba call a frame (`_FieldTable`).
 
 Same semantics as cantools' strict encode and its decode with decode_choices=False: raw =
 round((value - offset) / scale) (half to even), a value outside [minimum, maximum] (beyond a
@@ -162,8 +163,8 @@ class MessagePacker:
         self._common = tuple(codecs[f.name] for f in common)
         self._by_mux = {k: tuple(codecs[f.name] for f in common + v) for k, v in by_mux.items()}
         self._mux_decode = self.fields[self.mux.name].decoder() if self.mux else None
-        # a CAN FD message (tens of signals a frame) decodes in one numba call: per selection,
-        # the signals' names, table and which of them decode to int
+        # a CAN FD message (tens of signals a frame) decodes and encodes in one numba call: per
+        # selection, the signals' names, table and which of them decode to int
         self._fast = None
         if self.length > 8 and all(f.kind != "int" or f.length <= 53 for f in fields):
             self._fast = {k: _FieldTable(tuple(self.fields[c[0]] for c in sel))
@@ -229,8 +230,9 @@ class MessagePacker:
 
 
 class _FieldTable:
-    """The signals of one selection of an FD message, decoded in one numba call (_unpack_fields)
-    to the values the per-signal decoders give, bit for bit (tests/test_packers.py)."""
+    """The signals of one selection of an FD message, decoded and encoded in one numba call each
+    (_unpack_fields, _pack_fields) to the values and bytes of the per-signal code, bit for bit
+    (tests/test_packers.py)."""
 
     _KIND = {"int": 0, "f32": 1, "f64": 2}
 
