@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import threading
 import time
 import uuid
 from pathlib import Path
@@ -28,6 +29,7 @@ from firmware_sim.drive import Drive
 from hil.config import ConfigError, axis_view, build_run, load_bench, select_nodes
 from hil.host.axes import Hosts
 from hil.host.drive_process import open_bus
+from hil.host.link import DriveLost
 from hil.protocol import codec as P
 from hil.protocol.budget import axes_contention_s, frame_time_s, frames_time_s, window_frames_spec
 from hil.runs.bench import spawn_drive
@@ -423,3 +425,44 @@ def test_a_host_silence_puts_every_axis_in_fallback_within_its_timeout_and_each_
         after = [k for _seq, k, _kp, _ki in d.applied if k * dt > at + length]
         assert after and min(after) * dt < at + length + 0.1, node      # tuning again soon after
     assert all(a["clear_errors_sent"] >= 1 for a in s["axes"])
+
+
+# ---------------------------------------------------------------------------------- a drive process still starting
+
+def _attach_with(starting, heartbeat_after_s: float | None):
+    """Hosts.attach on a virtual bus with a 0.2 s attach timeout; a peer sends node 1's heartbeat
+    after heartbeat_after_s (None: never). The exception attach raised, or None."""
+    channel = _channel()
+    bench = load_bench(ROOT / "configs/bench/lockstep-virtual.yaml",
+                       [f"bus.channel={channel}", "link.attach_timeout_s=0.2"])
+    bus, peer = open_bus(bench, host=True), can.Bus(interface="virtual", channel=channel)
+    beat = P.Codec(bench["node_id"]).encode("Heartbeat", {"Axis_Error": 0, "Axis_State": 1, "Motor_Error_Flag": 0,
+                                                         "Encoder_Error_Flag": 0, "Controller_Error_Flag": 0,
+                                                         "Trajectory_Done_Flag": 0})
+    sender = None
+    if heartbeat_after_s is not None:
+        sender = threading.Timer(heartbeat_after_s, lambda: [peer.send(beat) for _ in range(3)])
+        sender.start()
+    try:
+        Hosts(bench, bus).attach(starting=starting)
+        return None
+    except Exception as e:   # noqa: BLE001 - the test looks at which
+        return e
+    finally:
+        if sender is not None:
+            sender.join()
+        bus.shutdown()
+        peer.shutdown()
+
+
+def test_attach_waits_for_a_drive_process_it_started_while_that_process_runs():
+    """A spawned drive on a fresh numba cache compiles its kernels before its first heartbeat (a
+    minute on the slower machines, under mlockall): attach waits while the process runs, past
+    link.attach_timeout_s; it fails at once when the process has exited, and without a process
+    it fails after the timeout, as before (the runs of a fresh clone's first `bench_realtime.py`
+    had failed so: no heartbeat within 10 s, the drive's log empty)."""
+    assert _attach_with(lambda: None, heartbeat_after_s=0.8) is None                # running: waited for
+    gone = _attach_with(lambda: 1, heartbeat_after_s=None)
+    assert isinstance(gone, DriveLost) and "exited (code 1)" in str(gone)
+    silent = _attach_with(None, heartbeat_after_s=None)
+    assert isinstance(silent, DriveLost) and "no drive heartbeat" in str(silent)

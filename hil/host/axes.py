@@ -21,6 +21,7 @@ from hil.protocol import codec as P
 
 log = logging.getLogger("hil.host")
 
+SPAWNED_START_S = 120.0   # how long attach waits for a drive process it started that is still running (s)
 VERSION_WAIT_S = 0.3   # how long attach waits for Get_Version answers (s): a 0.6 drive answers in ms
 AXIS_KEYS = ("ise", "cycles", "windows", "deadline_misses", "late_effects", "unacked", "refused", "clipped_windows",
              "incomplete_windows", "frames", "bus_load_pct", "done", "clear_errors_sent", "start_retries",
@@ -45,13 +46,29 @@ class Hosts:
         self.foreign = 0                   # frames of nodes no axis of ours has
         self.t_start: float | None = None
 
-    def attach(self) -> None:
+    def attach(self, starting=None) -> None:
         """Wait for every node's heartbeat (link.attach_timeout_s); nodes that stay silent are
-        reported and left out; DriveLost when none answers."""
+        reported and left out; DriveLost when none answers. starting: for a drive process this
+        host spawned, its exit code so far (None while it runs): until any node is heard, the wait
+        goes on while it runs, up to SPAWNED_START_S (a fresh numba cache: it compiles its kernels
+        first), and ends at once, with its exit code, if it exits."""
         timeout = self.bench["link"]["attach_timeout_s"]
-        t_end = time.monotonic() + timeout
+        t0 = time.monotonic()
+        t_end = t0 + timeout
         waiting = set(self.hosts)
-        while waiting and time.monotonic() < t_end:
+        told = False
+        while waiting:
+            now = time.monotonic()
+            if now >= t_end:
+                if starting is None or waiting != set(self.hosts) or now - t0 >= SPAWNED_START_S:
+                    break
+                if starting() is not None:
+                    raise DriveLost(f"the drive process exited (code {starting()}) before its first heartbeat")
+                if not told:
+                    log.warning("no heartbeat within %s s: waiting up to %s s for the drive process this host "
+                                "started (compiling its kernels?)", timeout, SPAWNED_START_S)
+                    told = True
+                t_end = now + 0.5
             m = self.bus.recv(max(0.0, min(0.05, t_end - time.monotonic())))
             h = self._host_of(m)
             if h is not None:

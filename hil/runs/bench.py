@@ -79,7 +79,7 @@ def run_bench(bench: dict, config_path: str, sets: list[str], *, spawn: bool = F
         # process would inherit them (the drive's own are realtime.drive, applied by firmware-sim)
         rtsched.apply(bench.get("realtime", {}).get("host"), "host", "hil bench")
         try:
-            host.attach()
+            host.attach(starting=drive.poll if drive_process and drive is not None else None)
             host.start()
             host.run()
         except DriveLost as e:
