@@ -62,8 +62,9 @@ class Hosts:
             if now >= t_end:
                 if starting is None or waiting != set(self.hosts) or now - t0 >= SPAWNED_START_S:
                     break
-                if starting() is not None:
-                    raise DriveLost(f"the drive process exited (code {starting()}) before its first heartbeat")
+                code = starting()
+                if code is not None:
+                    raise DriveLost(f"the drive process exited (code {code}) before its first heartbeat")
                 if not told:
                     log.warning("no heartbeat within %s s: waiting up to %s s for the drive process this host "
                                 "started (compiling its kernels?)", timeout, SPAWNED_START_S)
