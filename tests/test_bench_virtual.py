@@ -204,18 +204,33 @@ def test_silent_host_leaves_the_drive_in_fallback_still_regulating(watchdog_benc
     assert s["rms_error_after_fallback"] is not None and s["rms_error_after_fallback"] < 5.0
 
 
-def test_clear_errors_leaves_fallback_and_tuning_resumes():
-    # in lockstep a drive in fallback with its host gone runs on without waiting for answers: 10 s
-    # of scenario leave the host, which reads what was queued meanwhile, the time to clear the errors
-    # before the end (with 3 s the drive sometimes reached its last window first on a slow machine)
-    watchdog_bench = load_bench(CONFIG, [f"bus.channel={_channel()}", "scenario.duration_s=10"])
+def _held_after_fallback_heartbeat(d: Drive, go: threading.Event) -> None:
+    """Hold drive `d`'s thread after its first fallback heartbeat until `go` is set. A drive in
+    lockstep fallback with its host gone runs on without waiting for answers: flat out, in the
+    same interpreter as the host, it once reached its 10 s scenario's last second before the host
+    had read that heartbeat and sent Clear_Errors (CI, 8f52974). Held, the drive reads the
+    Clear_Errors in the tick that sent the heartbeat, whatever the machine's speed."""
+    send = d.send_heartbeat
+
+    def send_then_hold(encoder: bool = True) -> None:
+        send(encoder)
+        if d.fallback:
+            go.wait(HANG_S)
+
+    d.send_heartbeat = send_then_hold
+
+
+def test_clear_errors_leaves_fallback_and_tuning_resumes(watchdog_bench):
     drive, host, bus = _silent_after(watchdog_bench, ANSWERED)
+    cleared = threading.Event()
+    _held_after_fallback_heartbeat(drive.drive, cleared)
     heartbeats = []
     try:
         _watch(host, _fallback_heartbeat)
         n_sent = len(host.result.sent)
         host.link.on_frame = lambda direction, m, *_: heartbeats.append(m) if m.arbitration_id == 0x001 else None
         host.link.send("Clear_Errors")
+        cleared.set()
         host.link.start_heartbeat(watchdog_bench["link"]["host_heartbeat_period_s"])
         host.asm = P.WindowAssembler()   # the windows it ignored while silent are history
         run_one(host)                       # the host tunes on to the end of the scenario
@@ -225,12 +240,10 @@ def test_clear_errors_leaves_fallback_and_tuning_resumes():
     assert s["fallback"] is False and s["fallback_step"] is not None
     decoded = [P.Codec(0).decode(m).signals for m in heartbeats]
     running = [hb for hb in decoded if hb["Axis_State"] == P.CLOSED_LOOP]
-    # the first few may still be the fallback's (queued before the drive read Clear_Errors); from the
-    # first clear one on, the drive stays out of fallback
-    first = next(i for i, hb in enumerate(running) if hb["Axis_Error"] == 0)
-    assert all(hb["Axis_Error"] == P.ERROR_WATCHDOG_TIMER_EXPIRED for hb in running[:first])
-    assert len(running) - first > 10
-    assert all(hb["Axis_Error"] == 0 and hb["Controller_Error_Flag"] == 0 for hb in running[first:])
+    # held, the drive read Clear_Errors in the tick of its first fallback heartbeat (the one _watch
+    # saw): every later heartbeat is clear, 0.1 s apart to the scenario's end at 3 s
+    assert len(running) > 10
+    assert all(hb["Axis_Error"] == 0 and hb["Controller_Error_Flag"] == 0 for hb in running)
     # gains sent after the clear were applied, the last of them is the drive's final
     later = [seq for seq in host.result.sent if seq >= n_sent]
     assert len(later) > 100
