@@ -151,6 +151,26 @@ def test_silence_and_a_babbling_node_follow_the_clock():
         peer.shutdown()
 
 
+@pytest.mark.parametrize("protocol", ["odrive-0.5", "odrive-0.6"])
+def test_lockstep_lets_an_idle_drive_heartbeat_pass_unoffered(protocol):
+    # before its run a lockstep drive heartbeats on the wall clock: those pass, neither offered nor
+    # dropped; the heartbeats of its run (closed loop) and of its end (idle, done) take their faults
+    fb, peer = _pair({"drive_to_host": {"drop_rate": 1.0}}, seed=1, lockstep=True, protocol=protocol)
+    c = P.Codec(0, protocol)
+    extra = {"Procedure_Result": 0} if protocol == "odrive-0.6" else \
+        {"Motor_Error_Flag": 0, "Encoder_Error_Flag": 0, "Controller_Error_Flag": 0}
+    try:
+        for state, done in ((P.IDLE, 0), (P.CLOSED_LOOP, 0), (P.IDLE, 1)):
+            peer.send(c.encode("Heartbeat", {"Axis_Error": 0, "Axis_State": state, "Trajectory_Done_Flag": done,
+                                             **extra}))
+        got = _drain(fb, 0.05)
+        assert [c.decode(m).signals["Axis_State"] for m in got] == [P.IDLE]
+        assert fb.summary()["drive_to_host"] == {"delivered": 0, "dropped": 2, "held": 0, "offered": 2}
+    finally:
+        fb.shutdown()
+        peer.shutdown()
+
+
 def test_lockstep_replaces_a_lost_cycle_done_by_a_sync():
     fb, peer = _pair({"host_to_drive": {"drop_rate": 1.0}}, seed=1, lockstep=True)
     c = P.Codec(0)

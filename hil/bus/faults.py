@@ -158,13 +158,18 @@ class FaultBus(can.BusABC):
 
     def _exempt(self, direction: str, m: can.Message, lay) -> bool:
         """Frames no fault applies to: the emulation's own lockstep handshake (not bus traffic), in
-        lockstep the host's heartbeat (wall-timed: it means nothing in simulated time), and the
-        frames outside `messages`."""
+        lockstep the wall-timed heartbeats that mean nothing in simulated time (the host's, and an
+        idle drive's before its run: one sent while the host started the run, read after, was
+        once offered in one run of two), and the frames outside `messages`."""
         if not self.armed or (lay is not None and lay.name in ("Lockstep_Sync", "Lockstep_Await")):
             return True
-        if self.lockstep and lay is not None and lay.name == "Bench_Host" and len(m.data) and \
-                m.data[0] == P.HOST_HEARTBEAT:
-            return True
+        if self.lockstep and lay is not None:
+            if lay.name == "Bench_Host" and len(m.data) and m.data[0] == P.HOST_HEARTBEAT:
+                return True
+            if lay.name == "Heartbeat" and len(m.data) == lay.length:
+                hb = lay.packer.decode(bytes(m.data))
+                if hb["Axis_State"] == P.IDLE and not hb["Trajectory_Done_Flag"]:
+                    return True
         return not self._applies(direction, m, lay)
 
     def _stream(self, direction: str, m: can.Message, lay) -> list:

@@ -124,8 +124,13 @@ class Hosts:
                                        f"odrive-0.5")
 
     def start(self) -> None:
+        """Every axis prepared first, then every start command: a drive runs the axes started
+        within 0.5 s of its first (firmware_sim.axes.START_GRACE_S), and six preparations (each
+        auto allowance times its tuner) could take longer than that on a slow machine."""
         for h in self.hosts.values():
-            h.start()
+            h.prepare()
+        for h in self.hosts.values():
+            h.go()
         self.t_start = time.perf_counter()
 
     def _host_of(self, m: can.Message | None) -> Host | None:

@@ -120,11 +120,22 @@ class Host:
                             f"within {self.link_cfg['attach_timeout_s']} s") from None
 
     def start(self) -> None:
+        """Prepare, then start the drive's run (Set_Axis_State closed loop)."""
+        self.prepare()
+        self.go()
+
+    def prepare(self) -> None:
+        """What comes before the start command: the host's heartbeat, the gains numbering, the
+        codec's kernels loaded (their first calls, not counted in an answer) and, with an auto
+        allowance, the tuner timed."""
         self.link.start_heartbeat(self.link_cfg["host_heartbeat_period_s"])
         self._announce_numbering()
-        self.link.codec.warm()   # (its kernels' first calls, before the first window: not counted in an answer)
+        self.link.codec.warm()
         if self.allowance is not None:
             self._use_allowance(self.allowance.measure(self.tuner))
+
+    def go(self) -> None:
+        """The start command; the run's clocks (and the fault layer's) start here."""
         self.link.send("Set_Axis_State", {"Axis_Requested_State": P.CLOSED_LOOP})
         self.start_sent = time.monotonic()
         if self.faults is not None:
