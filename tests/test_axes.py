@@ -254,18 +254,21 @@ def test_contention_waits_out_every_lower_node_window_it_meets():
 
 def _serve(bench: dict) -> tuple[dict, dict]:
     """Drive (a thread, every axis) and host (a tuner per axis) in this process: (the hosts'
-    summary, node -> the emulator's Drive)."""
-    drive, out = spawn_drive(bench, "", [], None)
+    summary, node -> the emulator's Drive). The hosts are made first, as `hil bench` makes them:
+    their tuners compile on a fresh numba cache, longer than the drive's 30 s wait for a start."""
     bus = open_bus(bench, host=True)
+    drive = None
     try:
         hosts = Hosts(bench, bus)
+        drive, out = spawn_drive(bench, "", [], None)
         hosts.attach()
         hosts.start()
         hosts.run()
         s = hosts.summary()
     finally:
         bus.shutdown()
-        drive.join(HANG_S)
+        if drive is not None:
+            drive.join(HANG_S)
     return s, out["drives"]
 
 

@@ -219,9 +219,9 @@ def test_one_percent_lost_repeats_bit_for_bit_and_is_counted(direction):
 def _rig(*sets: str, record=None):
     """Drive (a thread) and host in this process, lockstep, the host's bus in the fault layer."""
     bench = load_bench(CONFIG, [f"bus.channel={_channel()}", *sets])
-    drive, out = spawn_drive(bench, str(CONFIG), [], None)
     bus = open_bus(bench, host=True)
-    host = Host(bench, bus, recorder=record)
+    host = Host(bench, bus, recorder=record)   # (first, as `hil bench`: its tuner may compile for a while)
+    drive, out = spawn_drive(bench, str(CONFIG), [], None)
     try:
         host.attach()
         host.start()

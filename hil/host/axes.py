@@ -128,7 +128,7 @@ class Hosts:
         within 0.5 s of its first (firmware_sim.axes.START_GRACE_S), and six preparations (each
         auto allowance times its tuner) could take longer than that on a slow machine."""
         for h in self.hosts.values():
-            h.prepare()
+            h.start(command=False)
         for h in self.hosts.values():
             h.go()
         self.t_start = time.perf_counter()

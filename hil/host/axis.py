@@ -119,20 +119,15 @@ class Host:
             raise DriveLost(f"no drive heartbeat from node {self.bench['node_id']} on {self.bench['bus']} "
                             f"within {self.link_cfg['attach_timeout_s']} s") from None
 
-    def start(self) -> None:
-        """Prepare, then start the drive's run (Set_Axis_State closed loop)."""
-        self.prepare()
-        self.go()
-
-    def prepare(self) -> None:
-        """What comes before the start command: the host's heartbeat, the gains numbering, the
-        codec's kernels loaded (their first calls, not counted in an answer) and, with an auto
-        allowance, the tuner timed."""
+    def start(self, command: bool = True) -> None:
+        """Heartbeat, gains numbering, codec kernels loaded, auto allowance timed; then (command) go."""
         self.link.start_heartbeat(self.link_cfg["host_heartbeat_period_s"])
         self._announce_numbering()
         self.link.codec.warm()
         if self.allowance is not None:
             self._use_allowance(self.allowance.measure(self.tuner))
+        if command:
+            self.go()
 
     def go(self) -> None:
         """The start command; the run's clocks (and the fault layer's) start here."""
