@@ -23,6 +23,8 @@ log = logging.getLogger("hil.host")
 
 SPAWNED_START_S = 120.0   # how long attach waits for a drive process it started that is still running (s)
 VERSION_WAIT_S = 0.3   # how long attach waits for Get_Version answers (s): a 0.6 drive answers in ms
+CHECK_EVERY_S = 0.01   # how often the receive loop looks for silent drives (s; drive_timeout_s is seconds)
+EXCUSE_OVER_S = 1e-3   # a frame that kept the host longer than this (s) is not counted in any drive's silence
 AXIS_KEYS = ("ise", "cycles", "windows", "deadline_misses", "late_effects", "unacked", "refused", "clipped_windows",
              "incomplete_windows", "frames", "bus_load_pct", "done", "clear_errors_sent", "start_retries",
              "host_allowance", "version_requests")
@@ -170,6 +172,7 @@ class Hosts:
         t_attach = dict.fromkeys(self.hosts, time.monotonic())
         live = {n: h for n, h in self.hosts.items() if n not in self.lost}
         waiting: dict[int, tuple[float, float]] = {}   # node -> (monotonic, wall) when it fell silent
+        next_check = 0.0
         try:
             while (live or waiting) and not (stop is not None and stop.is_set()):
                 m = self.bus.recv(0.05)
@@ -180,8 +183,9 @@ class Hosts:
                     if f is not None and h._on_frame(f):
                         live.pop(f.node)
                     busy = time.monotonic() - t_busy
-                    for other in live.values():
-                        other.link.excuse(busy)
+                    if busy > EXCUSE_OVER_S:   # (a slow cycle, a cold numba cache: not a silent drive)
+                        for other in live.values():
+                            other.link.excuse(busy)
                 elif h is not None and h.link.codec.node in waiting:
                     f = h.link.accept(m)
                     if f is not None and f.name == "Heartbeat":
@@ -189,6 +193,9 @@ class Hosts:
                         live[node] = self._reattach(node, waiting.pop(node)[1])
                         t_attach[node] = time.monotonic()
                 now = time.monotonic()
+                if now < next_check:   # (per frame, the checks cost more than the frame's own work)
+                    continue
+                next_check = now + CHECK_EVERY_S
                 for node, (since, _wall) in list(waiting.items()):
                     if now - since > come_back_s:
                         waiting.pop(node)
