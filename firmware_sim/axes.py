@@ -18,6 +18,7 @@ from collections import deque
 import can
 
 from hil import slower
+from hil.host import rtsched
 from hil.protocol import codec as P
 from hil.protocol.schedule import capture_sample
 from hil.streamstats import Percentiles
@@ -276,7 +277,15 @@ def run_axes(drives: list, start_timeout_s: float = 30.0) -> dict:
     t0 = time.perf_counter()
     for d in drives:   # before the first heartbeat: a cold numba cache compiles here, not in the run
         d._warm_window()
-    started = wait_for_starts(drives, start_timeout_s)
+    rtsched.freeze_heap()
+    try:
+        return _run_started(drives, wait_for_starts(drives, start_timeout_s), start_timeout_s, t0)
+    finally:
+        rtsched.thaw_heap()
+
+
+def _run_started(drives: list, started: list, start_timeout_s: float, t0: float) -> dict:
+    """run_axes once the start commands came (or did not: `started` empty)."""
     if not started:
         log.error("no start command within %.1f s", start_timeout_s)
         wall = time.perf_counter() - t0

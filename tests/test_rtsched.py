@@ -136,3 +136,35 @@ def test_bad_realtime_settings_name_the_field(setting, field, reason):
     with pytest.raises(ConfigError) as e:
         load_bench(VIRTUAL, [setting])
     assert e.value.path == field and reason in str(e.value), str(e.value)
+
+
+def test_each_side_runs_on_a_frozen_heap_and_thaws_it_after():
+    # the host's frames are handled, and the drive thread runs, with start-up's objects in the
+    # collector's permanent generation; both thaw at their ends
+    import gc
+
+    from hil.host.axes import Hosts
+    from hil.host.drive_process import open_bus
+    from hil.runs.bench import spawn_drive
+
+    bench = load_bench(str(VIRTUAL), [f"bus.channel=gc-{uuid.uuid4().hex[:8]}"])
+    bus = open_bus(bench, host=True)
+    frozen = []
+    drive = None
+    try:
+        hosts = Hosts(bench, bus)
+        hosts.hosts[bench["node_id"]].link.on_frame = lambda *_: frozen.append(gc.get_freeze_count())
+        drive, _out = spawn_drive(bench, str(VIRTUAL), [], None)
+        hosts.attach()
+        frozen.clear()   # (attach's frames came before the start)
+        hosts.start()
+        hosts.run()
+        assert hosts.summary()["done"]
+    finally:
+        bus.shutdown()
+        if drive is not None:
+            drive.join(HANG_S)
+    # numba's, numpy's and cantools' objects frozen under the run's frames (its first half: by its
+    # last ones the drive thread, done, may have thawed the heap they share)
+    assert len(frozen) > 1000 and min(frozen[:len(frozen) // 2]) > 10_000
+    assert gc.get_freeze_count() == 0

@@ -14,6 +14,7 @@ import time
 import can
 
 from hil.config import axis_view
+from hil.host import rtsched
 from hil.host.axis import Host, HostResult, NotABenchDrive
 from hil.host.link import DriveLost, ProtocolMismatch
 from hil.host.secure import make_host
@@ -131,6 +132,7 @@ class Hosts:
         auto allowance times its tuner) could take longer than that on a slow machine."""
         for h in self.hosts.values():
             h.start(command=False)
+        rtsched.freeze_heap()   # (thawed at the end of run)
         for h in self.hosts.values():
             h.go()
         self.t_start = time.perf_counter()
@@ -222,6 +224,7 @@ class Hosts:
         finally:
             for h in self.hosts.values():
                 h.link.stop_heartbeat()
+            rtsched.thaw_heap()
         if len(self.lost) == len(self.hosts):
             if all("capture window" in why for why in self.lost.values()):
                 raise NotABenchDrive(f"node(s) {_ids(self.lost)}: " + next(iter(self.lost.values()))

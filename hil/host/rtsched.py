@@ -12,6 +12,8 @@ A bench config may carry, for each side, under `realtime`:
 - lock_memory: mlockall(MCL_CURRENT | MCL_FUTURE): no page of the process is swapped or faulted
   out in the middle of a cycle.
 
+Whatever the config, each side also freezes its heap for its run (freeze_heap, thaw_heap).
+
 All are off by default. `apply` applies those that are set, each when the OS permits (root, or
 CAP_SYS_NICE / CAP_IPC_LOCK, or a big enough RLIMIT_RTPRIO / RLIMIT_MEMLOCK); one it cannot
 apply is reported as one line on stderr naming the setting and the OS error, and the run goes on
@@ -22,6 +24,7 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import gc
 import os
 import sys
 
@@ -86,3 +89,18 @@ def _show(value) -> str:
     if isinstance(value, list):
         return "[" + ",".join(str(v) for v in value) + "]"
     return str(value)
+
+
+def freeze_heap() -> None:
+    """Collect, then move every object alive to the collector's permanent generation (gc.freeze),
+    before a run: its full collections then walk what the run made, not start-up's numba, numpy and
+    cantools objects. Unfrozen, one took 17-55 ms (arm6-realtime-netns-fd's host, 1 to 3 a run),
+    and one inside a run is a deadline missed on every axis."""
+    gc.collect()
+    gc.freeze()
+
+
+def thaw_heap() -> None:
+    """After a run: the frozen objects are collectable again (a process that runs again, a test
+    suite, does not keep every run's garbage)."""
+    gc.unfreeze()
