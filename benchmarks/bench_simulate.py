@@ -90,12 +90,14 @@ def _stats(runs: list) -> dict:
 def against(a) -> dict:
     """--tuner and --against side by side in this process, interleaved (see the module's docstring)."""
     from hil.config import build_run
+    from hil.host import rtsched
     from hil.runs.simulate import run_closed_loop
     from hil.sysinfo import machine
 
     names = [a.tuner, a.against]
     cfgs = {n: build_run(scenario=a.condition, seed=1, tuner=n) for n in names}
     first = {n: run_closed_loop(cfgs[n]) for n in names}     # loads (or compiles) every kernel
+    rtsched.freeze_heap()   # as the host runs: the collector does not walk start-up's objects in a cycle
     runs, walls = {n: [] for n in names}, {n: [] for n in names}
     for k in range(a.repeats):
         for n in (names if k % 2 == 0 else names[::-1]):
