@@ -12,12 +12,11 @@ A bench config may carry, for each side, under `realtime`:
 - lock_memory: mlockall(MCL_CURRENT | MCL_FUTURE): no page of the process is swapped or faulted
   out in the middle of a cycle.
 
-Whatever the config, each side also freezes its heap for its run (freeze_heap, thaw_heap).
-
 All are off by default. `apply` applies those that are set, each when the OS permits (root, or
 CAP_SYS_NICE / CAP_IPC_LOCK, or a big enough RLIMIT_RTPRIO / RLIMIT_MEMLOCK); one it cannot
 apply is reported as one line on stderr naming the setting and the OS error, and the run goes on
-without it.
+without it. Whatever the config, each side also freezes its heap for its run (freeze_heap,
+thaw_heap).
 """
 
 from __future__ import annotations
