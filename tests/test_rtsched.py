@@ -149,14 +149,21 @@ def test_each_side_runs_on_a_frozen_heap_and_thaws_it_after():
 
     bench = load_bench(str(VIRTUAL), [f"bus.channel=gc-{uuid.uuid4().hex[:8]}"])
     bus = open_bus(bench, host=True)
-    frozen = []
+    frozen, seen = [], [0]
     drive = None
+
+    def on_frame(*_):   # (every 100th: get_freeze_count walks the frozen objects)
+        seen[0] += 1
+        if seen[0] % 100 == 0:
+            frozen.append(gc.get_freeze_count())
+
     try:
         hosts = Hosts(bench, bus)
-        hosts.hosts[bench["node_id"]].link.on_frame = lambda *_: frozen.append(gc.get_freeze_count())
+        hosts.hosts[bench["node_id"]].link.on_frame = on_frame
         drive, _out = spawn_drive(bench, str(VIRTUAL), [], None)
         hosts.attach()
         frozen.clear()   # (attach's frames came before the start)
+        seen[0] = 0
         hosts.start()
         hosts.run()
         assert hosts.summary()["done"]
@@ -166,5 +173,5 @@ def test_each_side_runs_on_a_frozen_heap_and_thaws_it_after():
             drive.join(HANG_S)
     # numba's, numpy's and cantools' objects frozen under the run's frames (its first half: by its
     # last ones the drive thread, done, may have thawed the heap they share)
-    assert len(frozen) > 1000 and min(frozen[:len(frozen) // 2]) > 10_000
+    assert len(frozen) > 10 and min(frozen[:len(frozen) // 2]) > 10_000
     assert gc.get_freeze_count() == 0
