@@ -405,8 +405,10 @@ class Drive:
     def _warm_window(self) -> None:
         """Encode one window unsent, so the first real one is not slowed by first-call costs
         (a BLDC drive's: the DC motor is identified open loop, with no capture windows), and load
-        the kernels that decode the host's FD answers."""
+        the kernels that decode the host's FD answers and that give a Get_Iq request its current
+        (compiled at its first request on a cold cache, that stopped a stock client's run 373 ms)."""
         self.codec.warm()
+        self.axis.current()
         if self.runner.plant.kind != "bldc":
             return
         states, u = self.runner.window()

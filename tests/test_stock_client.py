@@ -79,3 +79,19 @@ def test_a_stock_client_reads_a_cmac_drive_and_its_gains_are_refused(netns, tmp_
     assert sec["verified"] == sec["mac_fail"] == sec["freshness_fail"] == sec["malformed"] == 0
     assert not sec["alarm"] and summary["acks"] == 0 and summary["final_gains"] != [60.0, 150.0]
     assert summary["withheld"] >= 1          # (its Sync_Request: an extension, never sent to a stock client)
+
+
+def test_the_drive_loads_the_get_iq_kernel_before_its_run():
+    """_warm_window (before the first heartbeat) loads the kernel that gives a Get_Iq request its
+    torque current: compiled at the first request on a cold numba cache, it stopped a stock
+    client's real-time run for 373 ms."""
+    import subprocess
+
+    code = ("import can; from firmware_sim.drive import Drive; from hil.config import load_bench; "
+            "from hil.models import bldc; "
+            "b = load_bench('configs/bench/lockstep-virtual.yaml', ['bus.channel=warm-iq']); "
+            "bus = can.Bus(**b['bus']); d = Drive(b, bus); before = bool(bldc.torque_current.signatures); "
+            "d._warm_window(); print(before, bool(bldc.torque_current.signatures)); bus.shutdown()")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=HANG_S, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == ["False", "True"]
