@@ -40,7 +40,6 @@ class DriveLink:
         self.data_bitrate = data_bitrate
         self.counters = {"tx": 0, "rx": 0, "rejected": 0, "ignored": 0, "tx_errors": 0}
         self.busy_s = 0.0          # worst-case bus time of every frame seen (s)
-        self._frame_times: dict[tuple, float] = {}
         self.last_rx_wall = time.monotonic()   # (s, monotonic) moved on by the host's busy time: see excuse
         self._hb_task = None
         self.version_requests = 0  # attach's Get_Version requests (in counters["tx"] too)
@@ -52,16 +51,8 @@ class DriveLink:
         self.last_rx_wall += busy_s
 
     def _account(self, m: can.Message) -> None:
-        self.busy_s += self._frame_time(len(m.data), m.is_extended_id, m.is_fd)
-
-    def _frame_time(self, n_bytes: int, extended: bool, fd: bool) -> float:
-        """frame_time_s on this link's bit rates (s), kept per frame shape."""
-        key = (n_bytes, extended, fd)
-        t = self._frame_times.get(key)
-        if t is None:
-            t = self._frame_times[key] = frame_time_s(n_bytes, self.bitrate, extended=extended, fd=fd,
-                                                      data_bitrate=self.data_bitrate)
-        return t
+        self.busy_s += frame_time_s(len(m.data), self.bitrate, extended=m.is_extended_id, fd=m.is_fd,
+                                    data_bitrate=self.data_bitrate)
 
     def send(self, name: str, signals: dict | None = None) -> None:
         """Send message `name` with `signals`; a frame the bus refuses is lost and counted."""
@@ -75,7 +66,8 @@ class DriveLink:
                 self._not_sent(arbitration_id, e)
                 return
             self.counters["tx"] += 1
-            self.busy_s += self._frame_time(len(data), lay.extended, lay.fd)
+            self.busy_s += frame_time_s(len(data), self.bitrate, extended=lay.extended, fd=lay.fd,
+                                        data_bitrate=self.data_bitrate)
             return
         m = self.codec.message(lay, data)
         try:

@@ -10,6 +10,7 @@ stuffing at worst before the CRC field.
 
 from __future__ import annotations
 
+import functools
 import math
 
 FD_LENGTHS = (0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64)
@@ -23,6 +24,7 @@ def fd_length(n: int) -> int:
     raise ValueError(f"a CAN FD frame holds at most 64 bytes, got {n}")
 
 
+@functools.lru_cache(maxsize=256)   # (a host accounts every frame it sends and receives: a few shapes)
 def frame_time_s(n_bytes: int, bitrate: float, *, extended: bool = False, fd: bool = False,
                  data_bitrate: float | None = None) -> float:
     """Worst-case (maximally stuffed) transmission time of one data frame (s), interframe space included."""
