@@ -193,21 +193,35 @@ class Drive:
         self.put(lay, lay.packer.encode(signals or {}) if lay.length else b"")
 
     def put(self, lay: P.Layout, data: bytes) -> None:
-        """transmit the frame of layout `lay` with payload `data`: on udp_multicast while nothing
-        records the drive's frames, as python-can's datagram without a can.Message
-        (hil.bus.open.DatagramSender), the same checks and counts."""
+        """transmit the frame of layout `lay` with payload `data` (put_all of one frame)."""
+        self.put_all(((lay, data),))
+
+    def put_all(self, frames) -> None:
+        """transmit each of frames (layout, payload) in order: on udp_multicast while nothing
+        records the drive's frames, as python-can's datagrams without a can.Message each
+        (hil.bus.open.DatagramSender), the checks and lookups made once for each run of frames of
+        one layout and length (a capture window's 13 frames); each is checked and counted as
+        transmit does."""
         if self.datagrams is None or self.recorder is not None:
-            self.transmit(self.codec.message(lay, data))
+            for lay, data in frames:
+                self.transmit(self.codec.message(lay, data))
             return
-        arbitration_id = self.codec.id_of(lay)
-        if self._withholds(arbitration_id, lay.extended):
-            return
-        try:
-            self.datagrams.send(arbitration_id, data, lay.extended, lay.fd)
-        except can.CanError as e:
-            self._not_sent(arbitration_id, e)
-            return
-        self.counters["tx"] += 1
+        shape, send, arbitration_id = None, None, 0
+        for lay, data in frames:
+            if (lay, len(data)) != shape:
+                shape = (lay, len(data))
+                arbitration_id = self.codec.id_of(lay)
+                send = None if self._extension_unspoken(arbitration_id, lay.extended) else \
+                    self.datagrams.sender(arbitration_id, len(data), lay.extended, lay.fd)
+            if send is None:
+                self.counters["withheld"] += 1
+                continue
+            try:
+                send(data)
+            except can.CanError as e:
+                self._not_sent(arbitration_id, e)
+                continue
+            self.counters["tx"] += 1
 
     def transmit(self, m: can.Message) -> None:
         """Put a frame on the bus. A frame the bus refuses (a full transmit queue, a dropped
@@ -227,10 +241,13 @@ class Drive:
     def _withholds(self, arbitration_id: int, extended: bool) -> bool:
         """Whether this frame is an extension (an extended id, or Bench_Drive's command) before any
         host has spoken the extensions: then it is withheld and counted."""
-        if not self.extensions and (extended or P.split_id(arbitration_id)[1] == self.codec.bench_drive_cmd):
+        if self._extension_unspoken(arbitration_id, extended):
             self.counters["withheld"] += 1
             return True
         return False
+
+    def _extension_unspoken(self, arbitration_id: int, extended: bool) -> bool:
+        return not self.extensions and (extended or P.split_id(arbitration_id)[1] == self.codec.bench_drive_cmd)
 
     def _not_sent(self, arbitration_id: int, e: can.CanError) -> None:
         self.counters["tx_errors"] += 1
@@ -273,8 +290,7 @@ class Drive:
         states, u = self.runner.window()
         seq = self.window_seq
         ack = self.gate.window_ack() if self.fd_window else None
-        for lay, data in P.window_payloads(self.codec, seq, self.runner.k, states, u, self.exact, self.fd_window, ack):
-            self.put(lay, data)
+        self.put_all(P.window_payloads(self.codec, seq, self.runner.k, states, u, self.exact, self.fd_window, ack))
         self.window_seq = (self.window_seq + 1) & 0xFFFF
         self.counters["windows"] += 1
         return seq

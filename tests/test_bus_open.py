@@ -106,12 +106,14 @@ frames.append((0x123, b"", False, False))
 for f in frames:
     fast.send(*f)
     ours.send(can.Message(arbitration_id=f[0], data=f[1], is_extended_id=f[2], is_fd=f[3], bitrate_switch=f[3]))
+    fast.sender(f[0], len(f[1]), f[2], f[3])(f[1])   # (a window's frames: Drive.put_all)
 got, end = [], time.monotonic() + 2.0
-while time.monotonic() < end and len(got) < 2 * len(frames):
+while time.monotonic() < end and len(got) < 3 * len(frames):
     m = peer.recv(0.2)
     if m is not None:
         got.append([m.arbitration_id, m.data.hex(), m.is_extended_id, m.is_fd, m.bitrate_switch])
-print(json.dumps({"same_bytes": [sent[2 * i] == sent[2 * i + 1] for i in range(len(frames))], "got": got,
+print(json.dumps({"same_bytes": [sent[3 * i] == sent[3 * i + 1] == sent[3 * i + 2] for i in range(len(frames))],
+                  "got": got,
                   "virtual": datagram_sender(can.Bus(interface="virtual", channel="x")) is None}))
 ours.shutdown(); peer.shutdown()
 """
@@ -119,15 +121,58 @@ ours.shutdown(); peer.shutdown()
 
 def test_a_window_frame_sent_as_a_datagram_is_the_bytes_python_can_sends(netns):
     """The drive's DatagramSender puts on the bus the datagram python-can's own send makes of the
-    same frame (byte for byte, every frame kind of a window), which the other side reads back as
-    that frame; any bus but python-can's udp_multicast gets none."""
+    same frame (byte for byte, every frame kind of a window; through send and through a sender),
+    which the other side reads back as that frame; any bus but python-can's udp_multicast gets none."""
     r = subprocess.run([str(ROOT / "scripts/netns-bus.sh"), "exec", netns, sys.executable, "-c", DATAGRAM_CODE,
                         json.dumps(NETNS_BUS)], capture_output=True, text=True, timeout=120, cwd=ROOT)
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     assert out["same_bytes"] == [True] * 8 and out["virtual"]
-    assert len(out["got"]) == 16 and all(a == b for a, b in zip(out["got"][::2], out["got"][1::2], strict=True))
+    copies = zip(*(out["got"][i::3] for i in range(3)), strict=True)
+    assert len(out["got"]) == 24 and all(a == b == c for a, b, c in copies)
     assert {g[3] for g in out["got"]} == {True, False} and {g[2] for g in out["got"]} == {True, False}
+
+
+DRIVE_WINDOW_CODE = r"""
+import json, sys, time
+import can
+import numpy as np
+from firmware_sim.drive import Drive
+from hil.bus.open import open_can
+from hil.config import load_bench
+from hil.protocol import codec as P
+bench = load_bench(sys.argv[1])
+drive, peer = Drive(bench, open_can(bench["bus"])), can.Bus(**bench["bus"])
+rng = np.random.default_rng(3)
+states, u = rng.normal(0.0, 20.0, (11, 5)), rng.normal(0.0, 100.0, 10)
+frames = P.window_payloads(drive.codec, 5, 1000, states, u, False)
+before = dict(drive.counters)
+drive.put_all(frames)   # before a host has spoken the extensions: withheld
+withheld = {k: drive.counters[k] - before[k] for k in ("withheld", "tx")}
+drive.extensions = True
+drive.put_all(frames)
+sent = drive.counters["tx"] - before["tx"]
+got, end = [], time.monotonic() + 2.0
+while time.monotonic() < end and len(got) < len(frames):
+    m = peer.recv(0.2)
+    if m is not None:
+        got.append([m.arbitration_id, m.data.hex()])
+want = [[m.arbitration_id, m.data.hex()] for m in P.window_frames(drive.codec, 5, 1000, states, u, False)]
+print(json.dumps({"withheld": withheld, "sent": sent, "same": got == want, "n": len(frames)}))
+"""
+
+
+def test_a_drive_puts_a_window_as_the_frames_window_frames_makes(netns):
+    """Drive.put_all (a capture window's frames through one DatagramSender.sender) counts each
+    frame as put does: all 13 withheld before a host has spoken the extensions, then all sent, and
+    the other side reads the very frames window_frames makes."""
+    r = subprocess.run([str(ROOT / "scripts/netns-bus.sh"), "exec", netns, sys.executable, "-c", DRIVE_WINDOW_CODE,
+                        str(ROOT / "configs/bench/realtime-netns.yaml")],
+                       capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    assert out["n"] == 13 and out["withheld"] == {"withheld": 13, "tx": 0}
+    assert out["sent"] == 13 and out["same"]
 
 
 RECEIVER_CODE = r"""

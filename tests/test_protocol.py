@@ -221,6 +221,19 @@ def test_clip_flags(field, col, value, bit):
     assert got == pytest.approx(hi if (value is None or value > 0) else lo, abs=RES[field])
 
 
+@pytest.mark.parametrize("col,name", [(0, "Theta_Rel"), (1, "Speed"), (2, "Ia"), (3, "Ib"), (None, "Voltage")])
+def test_a_nan_sample_is_refused_by_name_and_never_sent(col, name):
+    """A NaN in a wire window's samples is out of every range: flagged like a clipped value, it
+    cannot be packed, and the window is refused with the signal named (no frame made)."""
+    states, u = _random_window(np.random.default_rng(2))
+    if col is None:
+        u[2] = np.nan
+    else:
+        states[3, col] = np.nan
+    with pytest.raises(P.PackError, match=f"^{name}: .*nan"):
+        P.window_frames(P.Codec(0), 1, 100, states, u, exact=False)
+
+
 def test_window_too_long_for_classic_can():
     states, u = _random_window(np.random.default_rng(2), n1=12)
     with pytest.raises(ValueError, match="at most 11 samples"):

@@ -161,6 +161,16 @@ class DatagramSender:
             slower.pay()   # (as the stretched bus.send)
         self._transport.send(around[0] + data + around[1], None)
 
+    def sender(self, arbitration_id: int, n: int, extended: bool, fd: bool):
+        """send for frames of this id, data length n and flags, with the lookups made once: a
+        function data -> None (raises can.CanError as send; data of n bytes)."""
+        key = (arbitration_id, n, extended, fd)
+        before, after = self._around.get(key) or self._make(key)
+        if slower.FACTOR > 1.0:
+            return lambda data: self.send(arbitration_id, data, extended, fd)
+        transport_send = self._transport.send
+        return lambda data: transport_send(before + data + after, None)
+
     def _make(self, key: tuple) -> tuple[bytes, bytes]:
         from can.interfaces.udp_multicast.utils import pack_message
         arbitration_id, n, extended, fd = key

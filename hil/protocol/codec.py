@@ -21,6 +21,7 @@ from pathlib import Path
 
 import can
 import cantools
+import numba as nb
 import numpy as np
 
 from hil.protocol.assembler import (  # (P.WindowAssembler, as before the split)
@@ -33,7 +34,7 @@ from hil.protocol.assembler import (  # (P.WindowAssembler, as before the split)
     Window,
     WindowAssembler,
 )
-from hil.protocol.packers import MessagePacker, PackError
+from hil.protocol.packers import MessagePacker, PackError, pack_rows
 
 __all__ = ["Window", "WindowAssembler", "FD_PART0_SAMPLES", "MAX_CLASSIC_SAMPLES", "MUX_END", "MUX_HEADER"]
 
@@ -259,8 +260,8 @@ def window_payloads(codec: Codec, seq: int, end_sample: int, states: np.ndarray,
     """window_frames as (layout, data bytes) of each frame, in order: for a sender that puts them
     on the bus without a can.Message each (hil.bus.open.DatagramSender)."""
     n1 = states.shape[0]
-    volts = np.append(u, 0.0)
     if exact:
+        volts = np.append(u, 0.0)
         lay = codec.layout("Exact_Sample")
         frames = [(lay, lay.packer.encode({
             "X_Index": k, "X_Theta": float(states[k, 0]), "X_Speed": float(states[k, 1]),
@@ -273,27 +274,57 @@ def window_payloads(codec: Codec, seq: int, end_sample: int, states: np.ndarray,
     if n1 > MAX_CLASSIC_SAMPLES:
         raise ValueError(f"a classic CAN window carries at most {MAX_CLASSIC_SAMPLES} samples, got {n1}")
     theta_end = float(states[-1, 0])
-    values = np.empty((n1, 5))
-    values[:, 0] = states[:, 0] - theta_end   # Theta_Rel, Speed, Ia, Ib, Voltage (_SAMPLE_FIELDS)
-    values[:, 1:4] = states[:, 1:4]
-    values[:, 4] = volts
-    inside = (values >= _LO) & (values <= _HI)
-    clip = 0
-    if not inside.all():
-        for j, name in enumerate(_SAMPLE_FIELDS):
-            if not inside[:, j].all():
-                clip |= _CLIP_BIT[name]
-        values = np.clip(values, _LO, _HI)
+    values = np.empty((n1, 5))   # Theta_Rel, Speed, Ia, Ib, Voltage (_SAMPLE_FIELDS), clipped
+    rows = _sample_rows()
+    words = np.empty(n1, dtype=np.uint64)
+    # (one numba call: the values, their clipping and the sample frames' words; fd: the values)
+    clip, bad = _window_rows(np.ascontiguousarray(states, dtype=np.float64), np.ascontiguousarray(u, dtype=np.float64),
+                             _LO, _HI, _CLIP_BITS, values, words, not fd, *rows.params)
     if fd:
         return _fd_window(codec, seq, end_sample, n1, values, clip, theta_end, states, ack)
+    if bad >= 0:
+        rows.pack(np.arange(n1), values)   # (raises the PackError that names the value)
     lay = codec.layout("Bench_Drive")
     header = {"Drive_Mux": MUX_HEADER, "Clip_Flags": clip, "Window_Seq": seq & 0xFFFF, "N_Samples": n1,
               "End_Sample": end_sample & 0xFFFFFFFF}
     end = {"Drive_Mux": MUX_END, "Theta_End": round(theta_end % TWO_PI, 4) % 6.5535,
            "Integral": float(states[-1, 4]),
            "Ia_Fine": _fine(float(states[-1, 2]), "Ia"), "Ib_Fine": _fine(float(states[-1, 3]), "Ib")}
-    return [(lay, lay.packer.encode(header)), *((lay, data) for data in _sample_rows().pack(np.arange(n1), values)),
+    b = words.tobytes()
+    return [(lay, lay.packer.encode(header)), *((lay, b[i:i + 8]) for i in range(0, 8 * n1, 8)),
             (lay, lay.packer.encode(end))]
+
+
+@nb.njit(cache=True)
+def _window_rows(states, u, lo, hi, clip_bits, values, words, pack, mux_start, mux_ok, start, mask, scale, offset,
+                 flo, fhi, rlo, rhi):
+    """A wire window's sample values (n1, 5) into `values`: theta relative to the last sample's,
+    speed, ia, ib, then the voltage of each step (0 for the last sample), each within [lo, hi]
+    (NaN stays NaN); with `pack` also the sample frames' words (mux = row index; packers.pack_rows).
+    Returns (the header's Clip_Flags: clip_bits[j] for each column with a value out of range or
+    NaN, -1 or the index of the first value packers.pack_rows refuses)."""
+    n1 = states.shape[0]
+    theta_end = states[n1 - 1, 0]
+    clip = 0
+    for i in range(n1):
+        for j in range(5):
+            if j == 0:
+                v = states[i, 0] - theta_end
+            elif j < 4:
+                v = states[i, j]
+            else:
+                v = u[i] if i < n1 - 1 else 0.0
+            if not (lo[j] <= v <= hi[j]):
+                clip |= clip_bits[j]
+                if v < lo[j]:
+                    v = lo[j]
+                elif v > hi[j]:
+                    v = hi[j]
+            values[i, j] = v
+    if not pack:
+        return clip, -1
+    mux = np.arange(n1)
+    return clip, pack_rows(mux, values, mux_start, mux_ok, start, mask, scale, offset, flo, fhi, rlo, rhi, words)
 
 
 def _fd_window(codec: Codec, seq: int, end_sample: int, n1: int, values: np.ndarray, clip: int,
@@ -321,6 +352,7 @@ _FD_FLAT = [n for names in _FD_NAMES for n in names]   # (every sample's signals
 _RANGES = {name: signal_range("Bench_Drive", name) for name in _SAMPLE_FIELDS}
 _LO = np.array([_RANGES[n][0] for n in _SAMPLE_FIELDS])
 _HI = np.array([_RANGES[n][1] for n in _SAMPLE_FIELDS])
+_CLIP_BITS = np.array([_CLIP_BIT[n] for n in _SAMPLE_FIELDS], dtype=np.int64)
 
 
 @lru_cache(maxsize=1)

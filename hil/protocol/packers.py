@@ -373,13 +373,18 @@ class RowsPacker:
         rl = np.array([f.raw_limits for f in fields], dtype=np.float64).reshape(len(fields), 2)
         self._rlo, self._rhi = rl[:, 0].copy(), rl[:, 1].copy()
 
+    @property
+    def params(self) -> tuple:
+        """pack_rows' arguments after (mux, values): for a numba caller that packs rows itself."""
+        return (self._mux_start, self._mux_ok, self._start, self._mask, self._scale, self._offset,
+                self._lo, self._hi, self._rlo, self._rhi)
+
     def pack(self, mux: np.ndarray, values: np.ndarray) -> list[bytes]:
         """Payloads of rows i: multiplexer mux[i] (int64) and values[i, j] of signal names[j] (float64,
         in range: clip first). A value out of range or a mux value not defined raises PackError."""
         words = np.empty(values.shape[0], dtype=np.uint64)
-        bad = _pack_rows(np.ascontiguousarray(mux, dtype=np.int64), np.ascontiguousarray(values, dtype=np.float64),
-                         self._mux_start, self._mux_ok, self._start, self._mask, self._scale, self._offset,
-                         self._lo, self._hi, self._rlo, self._rhi, words)
+        bad = pack_rows(np.ascontiguousarray(mux, dtype=np.int64), np.ascontiguousarray(values, dtype=np.float64),
+                         *self.params, words)
         if bad >= 0:
             i, j = divmod(int(bad), values.shape[1] + 1)
             if j == values.shape[1]:
@@ -392,7 +397,7 @@ class RowsPacker:
 
 
 @nb.njit(cache=True)
-def _pack_rows(mux, values, mux_start, mux_ok, start, mask, scale, offset, lo, hi, rlo, rhi, out):
+def pack_rows(mux, values, mux_start, mux_ok, start, mask, scale, offset, lo, hi, rlo, rhi, out):
     """Little-endian frame words of rows of scaled integer signals; -1, or the index
     i * (n_fields + 1) + j of the first bad value (j = n_fields: a bad mux value)."""
     nf = values.shape[1]
