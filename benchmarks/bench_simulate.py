@@ -19,7 +19,12 @@ running both (the order alternating from round to round), and the JSON gives eac
 runs and cycles (`tuners`: p50/p99/max, identification and prediction p50, the transient cycles'
 p50/p99) and their ratios (`ratio`: --tuner over --against; issue 21's goal: cycle p50 and p99 at
 most 0.25 of catscg-euler's), with the machine (lscpu's model name, load). Only ratios measured
-in one run are to be trusted on a shared machine.
+in one run are to be trusted on a shared machine. Each tuner's `p99_best_of_repeats` (and its
+ratio, `cycle_p99_best_of_repeats`) tells the tuner's own tail from the machine's: the runs are
+deterministic, so each cycle is timed `repeats` times; the p99 over cycles of each one's fastest
+time keeps the costly cycles (a step's transient horizon) and drops an interruption or a slow
+spell of the machine, which seldom hits the same cycle twice. It is a diagnostic: the goal is
+judged on the pooled p99.
 """
 
 from __future__ import annotations
@@ -76,12 +81,17 @@ def _pct(values, q):
 
 def _stats(runs: list) -> dict:
     """Cycle statistics (us) pooled over warm runs (hil.runs.simulate.RunResult)."""
+    import numpy as np
+
     total = [c.total_us for r in runs for c in r.cycles]
     trans = [c.total_us for r in runs for c in r.cycles if c.extra.get("transient")]
     out = {"n": len(total), "p50": _pct(total, 50), "p99": _pct(total, 99), "max": max(total),
            "identification_p50": _pct([c.id_us for r in runs for c in r.cycles], 50),
            "prediction_p50": _pct([c.pred_us for r in runs for c in r.cycles], 50),
            "transient_cycles": len(trans)}
+    if len({len(r.cycles) for r in runs}) == 1:   # (the same cycles in every run: each one's fastest)
+        best = np.array([[c.total_us for c in r.cycles] for r in runs]).min(axis=0)
+        out["p99_best_of_repeats"] = _pct(best, 99)
     if trans:
         out.update(transient_p50=_pct(trans, 50), transient_p99=_pct(trans, 99))
     return out
@@ -116,6 +126,8 @@ def against(a) -> dict:
              "identification_p50": ta["identification_p50"] / tb["identification_p50"],
              "prediction_p50": ta["prediction_p50"] / tb["prediction_p50"],
              "warm_median": tuners[a.tuner]["warm"]["median_s"] / tuners[a.against]["warm"]["median_s"]}
+    if "p99_best_of_repeats" in ta and "p99_best_of_repeats" in tb:
+        ratio["cycle_p99_best_of_repeats"] = ta["p99_best_of_repeats"] / tb["p99_best_of_repeats"]
     if "transient_p50" in ta and "transient_p50" in tb:
         ratio["transient_p50"] = ta["transient_p50"] / tb["transient_p50"]
     return {"benchmark": "simulate-against", "machine": machine(),
