@@ -191,12 +191,16 @@ class RealtimePlan:
 
 
 def run_realtime(drives: list) -> dict:
-    """Pace the one simulated clock to the wall clock, never waiting for the host. Every plant
-    advances in one numba call per axis to the next event of any axis (a window to send, the
-    effect sample of an axis's oldest unanswered window, a periodic tick, an axis's end); the loop
-    sleeps until the wall clock reaches it and only then acts, so gains that arrive before their
-    effect sample's wall time act at that sample. While an answer is overdue it looks at the bus
-    every chunk_s, so that late gains act on arrival. Returns the loop's timing figures."""
+    """Pace the one simulated clock to the wall clock, never waiting for the host. The loop runs to
+    the next event of any axis (a window to send, the effect sample of an axis's oldest unanswered
+    window, a periodic tick, an axis's end); that axis's plant advances there (one numba call)
+    and the loop sleeps until the wall clock reaches it and only then acts, so gains that arrive
+    before their effect sample's wall time act at that sample. While an answer is overdue it looks
+    at the bus every chunk_s, so that late gains act on arrival. The other axes' plants wait: an
+    axis is brought to the loop's sample (and reads its frames, checks its watchdog, takes its next
+    event) only when it has frames waiting, its watchdog is due or it has just acted, so six axes
+    cost six plants' steps, not six plants' calls at every event of every axis. Returns the loop's
+    timing figures."""
     link = drives[0].link
     dt = drives[0].dt
     chunk = max(1, round(link["chunk_s"] / dt))
@@ -210,32 +214,30 @@ def run_realtime(drives: list) -> dict:
     lag_s = 0.0
     lags = Percentiles()    # per event: how far the wall clock had passed its simulated time (ms)
     k = 0
-    while True:
-        live = [d for d in drives if not d.runner.done]
-        if not live:
-            break
-        target = min(d.next_tick() for d in live)
+    live = [d for d in drives if not d.runner.done]
+    event = {d.codec.node: 0 for d in drives}   # each axis's next event (sample), taken when it was last brought up
+    acted = list(live)                          # the axes to bring up at the top of the loop
+    while live:
         if shared is not None:
             shared.pump(0.0)
             shared.pumped = True
         for d in live:
+            if not (shared is None or d.bus.box or d in acted or d.watchdog.due()):
+                continue
+            r = d.runner
+            r.advance_to(k)   # (an axis that waited: to the loop's sample, where its frames act)
             d.poll(0.0)
             d.check_watchdog()
-            r = d.runner
             if d.latency_changed:   # the host's allowance moved the next capture (and the ticks)
                 d.latency_changed = False
                 plans[d.codec.node].relatch(r.k)
                 d.place_ticks()
-            k_next = plans[d.codec.node].capture if d.extensions else -1   # (no windows: no capture events)
-            target = min(target, k_next if k_next >= 0 else r.n_steps, r.n_steps)
-            if d.pending is not None and d.hold_until is not None:
-                target = min(target, max(d.hold_until, r.k))
-            elif d.unanswered and not d.fallback:
-                k_due = d.unanswered[0][1]
-                target = min(target, k_due if k_due > r.k else r.k + chunk)
+            event[d.codec.node] = _next_event(d, plans[d.codec.node], chunk)
         if shared is not None:
             shared.pumped = False
-        for d in live:
+        target = min(event[d.codec.node] for d in live)
+        acted = [d for d in live if event[d.codec.node] == target]
+        for d in acted:
             d.runner.advance_to(target)
         k = target
         slower.pay()   # (HIL_SLOWER: this iteration's work, stretched, before the wait)
@@ -251,6 +253,7 @@ def run_realtime(drives: list) -> dict:
             t0 -= delay
         for d in live:
             d.lag_s = lag_s
+        for d in acted:
             d._periodic_duties()
             r = d.runner
             if d.pending is not None and d.hold_until is not None and r.k >= d.hold_until:
@@ -262,6 +265,7 @@ def run_realtime(drives: list) -> dict:
                     seq = d.send_window()
                     d.unanswered.append((seq, plan.effect if at_instant else r.k))
                 plan.advance()
+        live = [d for d in live if not d.runner.done]
     figures = {"lag_ms": {k: round(v, 3) for k, v in lags.stats().items()},
                "overruns": overruns, "behind_ms": round(lag_s * 1e3, 3)}
     for d in drives:
@@ -269,6 +273,22 @@ def run_realtime(drives: list) -> dict:
         d.counters["overruns"] = overruns
         d.counters["max_lag_ms"] = figures["lag_ms"]["max"]
     return figures
+
+
+def _next_event(d, plan: RealtimePlan, chunk: int) -> int:
+    """The sample of an axis's next event from where its plant is: its next tick, its next capture
+    (while a host speaks the extensions), its held gains' effect sample, its oldest unanswered
+    window's effect sample (overdue: chunk samples on, to look at the bus again), its end."""
+    r = d.runner
+    target = min(d.next_tick(), r.n_steps)
+    if d.extensions and plan.capture >= 0:
+        target = min(target, plan.capture)
+    if d.pending is not None and d.hold_until is not None:
+        target = min(target, max(d.hold_until, r.k))
+    elif d.unanswered and not d.fallback:
+        k_due = d.unanswered[0][1]
+        target = min(target, k_due if k_due > r.k else r.k + chunk)
+    return target
 
 
 def run_axes(drives: list, start_timeout_s: float = 30.0) -> dict:

@@ -40,17 +40,22 @@ class Watchdog:
             self.last_host_step = d.runner.k
             self.last_host_wall = time.monotonic()
 
+    def due(self) -> bool:
+        """Whether the host has been silent for more than watchdog_timeout_s in closed loop, the
+        fallback not yet entered (check() enters it)."""
+        d = self.drive
+        if self.fallback or d.state != P.CLOSED_LOOP or not d.axis.enable_watchdog:
+            return False
+        timeout = d.link["watchdog_timeout_s"]
+        if d.lockstep:
+            return (d.runner.k - self.last_host_step) * d.dt > timeout
+        return time.monotonic() - self.last_host_wall > timeout
+
     def check(self) -> None:
         """Fall back (through Drive.enter_fallback) after more than watchdog_timeout_s of host
         silence in closed loop."""
-        d = self.drive
-        timeout = d.link["watchdog_timeout_s"]
-        if d.lockstep:
-            silent = (d.runner.k - self.last_host_step) * d.dt > timeout
-        else:
-            silent = time.monotonic() - self.last_host_wall > timeout
-        if silent and not self.fallback and d.state == P.CLOSED_LOOP and d.axis.enable_watchdog:
-            d.enter_fallback(f"no host frame for more than {timeout} s")
+        if self.due():
+            self.drive.enter_fallback(f"no host frame for more than {self.drive.link['watchdog_timeout_s']} s")
 
     def enter_fallback(self, why: str) -> None:
         """Hold the gains in use (gains awaiting their effect sample are dropped), flag the fault

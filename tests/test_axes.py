@@ -24,7 +24,7 @@ import yaml
 from helpers import HANG_S, kill_mid_run, netns_cmd, stop
 from helpers import netns_popen as _popen
 
-from firmware_sim.axes import SharedBus, run_axes
+from firmware_sim.axes import SharedBus, run_axes, run_realtime
 from firmware_sim.drive import Drive
 from hil.config import ConfigError, axis_view, build_run, load_bench, select_nodes
 from hil.host.axes import Hosts
@@ -401,6 +401,33 @@ def test_run_axes_with_no_host_reports_every_axis_not_started():
         bus.shutdown()
     assert out["started"] is False and [a["started"] for a in out["axes"]] == [False, False]
     assert [a["node_id"] for a in out["axes"]] == [1, 2]
+
+
+def test_in_real_time_each_axis_plant_runs_only_to_its_own_events():
+    """Real time, two axes on one bus and no host: each plant is advanced (one numba call) only to
+    its own events (its periodic ticks, its end), not also to every event of the other axis, and
+    both run their whole scenario."""
+    bench = load_bench(AXES2, [f"bus.channel={_channel()}", "time_mode=realtime", "scenario.duration_s=0.06"])
+    bus = can.Bus(**bench["bus"])
+    moves: dict[int, list[int]] = {1: [], 2: []}
+    try:
+        shared = SharedBus(bus, [1, 2])
+        drives = [Drive(axis_view(bench, n), shared.port(n)) for n in (1, 2)]
+        for d in drives:
+            def advance_to(k_target, r=d.runner, node=d.codec.node, inner=d.runner.advance_to):
+                if min(k_target, r.n_steps) > r.k:
+                    moves[node].append(min(k_target, r.n_steps))
+                inner(k_target)
+            d.runner.advance_to = advance_to
+            d.state = P.CLOSED_LOOP
+        run_realtime(drives)
+    finally:
+        bus.shutdown()
+    assert len({d.tick_phase_steps % d.tick_steps for d in drives}) == 2   # (their ticks apart)
+    for d in drives:
+        r = d.runner
+        own = {k for k in range(r.n_steps) if (k - d.tick_phase_steps) % d.tick_steps == 0} | {r.n_steps}
+        assert r.done and len(moves[d.codec.node]) >= 5 and set(moves[d.codec.node]) <= own, d.codec.node
 
 
 def test_the_shipped_multi_axis_configs_load():
