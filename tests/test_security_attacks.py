@@ -32,6 +32,7 @@ from helpers import HANG_S, stop
 from helpers import netns_popen as _popen
 from helpers import netns_run as _run
 
+from hil.config import load_bench
 from hil.record.reader import read_log
 from hil.record.reverify import reverify
 from hil.security.keys import load_key_file, new_ring, write_key_file
@@ -44,6 +45,10 @@ LOCKSTEP = "configs/bench/lockstep-netns.yaml"
 REALTIME = "configs/bench/realtime-netns.yaml"
 REASONS = ("mac_fail", "freshness_fail", "malformed", "unpaired")
 BUS = json.dumps(yaml.safe_load((ROOT / "configs/bus/netns-udp.yaml").read_text()))
+# The lockstep attack's run: long enough that the attacker finds a quiet window end for each of its
+# ~280 units (it skips an end with the host's answer already behind it), one tuning cycle a period.
+LOCKSTEP_S = 10.0
+LOCKSTEP_CYCLES = round(LOCKSTEP_S / load_bench(ROOT / LOCKSTEP)["run"]["tuner"]["period_s"])
 
 
 @pytest.fixture(scope="module")
@@ -78,7 +83,7 @@ def _decisions(path: Path) -> list[tuple]:
 
 
 def _same_run(clean: dict, run: dict, clean_drive: Path, drive: Path) -> None:
-    assert run["done"] and run["cycles"] == clean["cycles"] == 1000
+    assert run["done"] and run["cycles"] == clean["cycles"] == LOCKSTEP_CYCLES
     assert run["ise"] == clean["ise"] and run["ise_after_startup"] == clean["ise_after_startup"]
     assert _decisions(drive) == _decisions(clean_drive)        # every gains decision: same seq, sample, gains
 
@@ -106,10 +111,11 @@ def _counted(sec: dict, drive: Path, sent: dict, keys: Path, allow_loss: bool = 
 
 
 def test_attacks_on_a_lockstep_run_are_counted_and_change_nothing(netns, keys, tmp_path):
-    sets = ["security.mode=cmac", f"security.key_file={keys}", "security.alarm_per_s=1e9", "scenario.duration_s=5"]
+    sets = ["security.mode=cmac", f"security.key_file={keys}", "security.alarm_per_s=1e9",
+            f"scenario.duration_s={LOCKSTEP_S}"]
     clean_drive = tmp_path / "clean.drive.mcap"
     clean = _bench(netns, LOCKSTEP, sets, "--drive-record", str(clean_drive))
-    assert clean["drive"]["security"]["verified"] == 1000
+    assert clean["drive"]["security"]["verified"] == LOCKSTEP_CYCLES
     assert all(clean["drive"]["security"][r] == 0 for r in REASONS)
 
     other = load_key_file(keys).get(1, "host_to_drive").reveal().hex()     # another node's key, stolen
@@ -126,13 +132,13 @@ def test_attacks_on_a_lockstep_run_are_counted_and_change_nothing(netns, keys, t
     print(f"attacker: {sent['units']}, {sent['frames']} frames; counted {({r: sec[r] for r in REASONS})}")
     _counted(sec, drive, sent, keys)
     assert sum(sec[r] for r in REASONS) == sent["frames"]
-    assert sec["verified"] == 1000 and not sec["alarm"]
+    assert sec["verified"] == LOCKSTEP_CYCLES and not sec["alarm"]
     applied = {(kp, ki) for _s, _k, result, kp, ki in _decisions(drive) if result == 0}
     assert not applied & {tuple(g) for g in sent["gains"]}   # no gain the attacker chose
     _same_run(clean, attacked, clean_drive, drive)
     # hil audit --key-file: the drive's record, attacker's frames and all, verifies again to the same verdicts
     again = reverify(read_log(drive), load_key_file(keys))
-    assert again["ok"] and again["verified"] == 1000 and sum(again[r] for r in REASONS) == sent["frames"]
+    assert again["ok"] and again["verified"] == LOCKSTEP_CYCLES and sum(again[r] for r in REASONS) == sent["frames"]
 
     # a new drive process (a restart: its last accepted value from its state file) and a new host
     # (epoch raised), the first run's log replayed at them
