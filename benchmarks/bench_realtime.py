@@ -34,8 +34,9 @@ cpu_steal_ms (hypervisor steal during the run), wall_s and, when the bench JSON 
 drive {lag_ms {p50, p99, max}, overruns, cpu_pct} and host {cpu_pct}; then machine_stalls (the
 probe's JSON) and a summary: the worst of each figure over the runs and how many runs met issue
 12's targets (0 misses, 0 lost, late effects <= 1 % of cycles, drive lag p99 <= 1 ms and max <= 5
-ms, drive CPU <= 25 % of a core; a target whose figure the bench does not report is left out and
-named in summary.unreported). A progress line per run on stderr. Exit 0 when every run completed,
+ms, drive CPU <= 25 % of its share: of a core, or under --cpu-share F of F cores, issue 21's
+reading; a target whose figure the bench does not report is left out and named in
+summary.unreported). A progress line per run on stderr. Exit 0 when every run completed,
 1 when one failed (its error is in the JSON), 2 without root or `ip netns`. The machine may be
 shared: say so with the numbers.
 """
@@ -235,11 +236,19 @@ def figures(row: dict) -> dict:
             "drive_lag_max_ms": lag.get("max"), "drive_cpu_pct": d.get("cpu_pct")}
 
 
-def summary(rows: list[dict]) -> dict:
+def targets(share: float | None = None) -> dict:
+    """TARGETS for a side limited to `share` of a core (--cpu-share; None: a core): the drive's CPU
+    target is 25 % of what it has, so 10 % of a core under 0.4."""
+    return TARGETS if share is None else {**TARGETS, "drive_cpu_pct": round(TARGETS["drive_cpu_pct"] * share, 6)}
+
+
+def summary(rows: list[dict], share: float | None = None) -> dict:
+    """The worst of each figure over the completed runs, and how many met targets(share)."""
     ok = [r for r in rows if "error" not in r]
     figs = [figures(r) for r in ok]
-    unreported = sorted(k for k in TARGETS if all(f[k] is None for f in figs)) if figs else sorted(TARGETS)
-    met = sum(all(f[k] is not None and f[k] <= t for k, t in TARGETS.items() if k not in unreported) for f in figs)
+    goal = targets(share)
+    unreported = sorted(k for k in goal if all(f[k] is None for f in figs)) if figs else sorted(goal)
+    met = sum(all(f[k] is not None and f[k] <= t for k, t in goal.items() if k not in unreported) for f in figs)
     return {
         "runs": len(rows), "completed": len(ok),
         "max_deadline_misses": _worst(r["deadline_misses"] for r in ok),
@@ -256,13 +265,13 @@ def summary(rows: list[dict]) -> dict:
         "max_drive_overruns": _worst((r.get("drive") or {}).get("overruns") for r in ok),
         "max_drive_cpu_pct": _worst(f["drive_cpu_pct"] for f in figs),
         "max_host_cpu_pct": _worst((r.get("host") or {}).get("cpu_pct") for r in ok),
-        "targets": TARGETS,
+        "targets": goal,
         "unreported": unreported,
         "runs_meeting_targets": met,
     }
 
 
-def paired_summary(without: list[dict], with_live: list[dict]) -> dict:
+def paired_summary(without: list[dict], with_live: list[dict], share: float | None = None) -> dict:
     """The runs with --live or --record beside those without (alternated in the same sitting):
     each side's summary, and the ratio of their cycle p99 medians."""
     import statistics
@@ -271,7 +280,7 @@ def paired_summary(without: list[dict], with_live: list[dict]) -> dict:
         return [r["cycle_us"]["p99"] for r in rows if "error" not in r and r["cycle_us"].get("p99")]
 
     a, b = p99s(without), p99s(with_live)
-    return {"runs": with_live, "summary": summary(with_live), "without_summary": summary(without),
+    return {"runs": with_live, "summary": summary(with_live, share), "without_summary": summary(without, share),
             "cycle_p99_median_us": {"without": statistics.median(a) if a else None,
                                     "with": statistics.median(b) if b else None},
             "cycle_p99_ratio": round(statistics.median(b) / statistics.median(a), 4) if a and b else None}
@@ -400,11 +409,11 @@ def main(argv: list[str] | None = None) -> int:
             share.remove()
     result = {"benchmark": "bench_realtime", "machine": machine(), "config": args.config, "sets": args.sets,
               "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(t0)), "seconds": round(t1 - t0, 1),
-              "runs": rows, "machine_stalls": probe, "summary": summary(rows),
+              "runs": rows, "machine_stalls": probe, "summary": summary(rows, args.cpu_share),
               **({"cpu_share": shared} if shared is not None else {}),
               **({"slower": slowed} if slowed is not None else {}),
               **({"paired": {"with": [x for x, on in (("--live", args.live), ("--record", args.record)) if on],
-                             **paired_summary(rows, live_rows)}} if live_rows else {})}
+                             **paired_summary(rows, live_rows, args.cpu_share)}} if live_rows else {})}
     json.dump(result, sys.stdout)
     sys.stdout.write("\n")
     return 0 if all("error" not in r for r in rows) else 1
