@@ -58,3 +58,22 @@ def test_drive_split_counts_each_window_of_a_real_run_once():
     assert parts["window"]["calls"] == 200 and parts["gains_applied"]["calls"] > 0
     assert parts["plant"]["calls"] >= 200 and parts["sleep"]["calls"] >= 200 and parts["poll"]["calls"] >= 200
     assert run["drive_cpu_pct"] > 0 and run["loop_s"] > parts["window"]["s"] > 0
+
+
+def test_drive_floor_times_a_burst_against_each_receiver_and_as_one_sendmmsg():
+    """benchmarks/drive_floor.py, 0.2 s loops: real datagrams on a netns bus of its own, each burst
+    variant timed (a sleeping and a never-sleeping receiver, sendto and sendmmsg), and the floor
+    is at least the plant's share of a core."""
+    reason = netns_problem()
+    if reason:
+        pytest.skip(reason)
+    r = subprocess.run([sys.executable, str(ROOT / "benchmarks/drive_floor.py"), "--seconds", "0.2"],
+                       capture_output=True, text=True, timeout=HANG_S, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    dg = out["datagram_us"]
+    assert dg["burst"] == 13 and dg["loop_us"] > 0
+    for key in ("in_burst_us", "alone_us", "in_burst_busy_receiver_us", "in_burst_sendmmsg_us",
+                "in_burst_sendmmsg_busy_receiver_us"):
+        assert key in dg and dg[key] == dg[key], key   # (a number, not NaN)
+    assert out["floor_pct_of_a_core"] > out["plant_pct_of_a_core"] > 0
