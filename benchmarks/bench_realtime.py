@@ -35,10 +35,11 @@ drive {lag_ms {p50, p99, max}, overruns, cpu_pct} and host {cpu_pct}; then machi
 probe's JSON) and a summary: the worst of each figure over the runs and how many runs met issue
 12's targets (0 misses, 0 lost, late effects <= 1 % of cycles, drive lag p99 <= 1 ms and max <= 5
 ms, drive CPU <= 25 % of its share: of a core, or under --cpu-share F of F cores, issue 21's
-reading; a target whose figure the bench does not report is left out and named in
-summary.unreported). A progress line per run on stderr. Exit 0 when every run completed,
-1 when one failed (its error is in the JSON), 2 without root or `ip netns`. The machine may be
-shared: say so with the numbers.
+reading; for a config of several axes issue 21's six-axis targets instead: 0 misses, 0 lost, late
+effects <= 1 % of cycles on every axis, host CPU <= 70 % of a core; a target whose figure the
+bench does not report is left out and named in summary.unreported). A progress line per run on
+stderr. Exit 0 when every run completed, 1 when one failed (its error is in the JSON), 2 without
+root or `ip netns`. The machine may be shared: say so with the numbers.
 """
 
 from __future__ import annotations
@@ -62,6 +63,8 @@ RUN_TIMEOUT_S = 600.0     # a hang guard per run
 # issue 12's "what it must show", per run
 TARGETS = {"deadline_misses": 0, "frames_lost": 0, "late_effects_pct": 1.0, "drive_lag_p99_ms": 1.0,
            "drive_lag_max_ms": 5.0, "drive_cpu_pct": 25.0}
+# several axes (arm6-realtime-netns-fd.yaml): issue 21's six-axis targets, late effects per axis
+AXES_TARGETS = {"deadline_misses": 0, "frames_lost": 0, "axis_late_effects_pct": 1.0, "host_cpu_pct": 70.0}
 
 
 
@@ -228,25 +231,31 @@ def _worst(values) -> float | None:
 
 
 def figures(row: dict) -> dict:
-    """The run's figures named as in TARGETS (None: not reported)."""
+    """The run's figures named as in TARGETS and AXES_TARGETS (None: not reported)."""
     d = row.get("drive") or {}
     lag = d.get("lag_ms") or {}
+    axes = row.get("axes") or []
     return {"deadline_misses": row.get("deadline_misses"), "frames_lost": row.get("frames_lost"),
             "late_effects_pct": row.get("late_effects_pct"), "drive_lag_p99_ms": lag.get("p99"),
-            "drive_lag_max_ms": lag.get("max"), "drive_cpu_pct": d.get("cpu_pct")}
+            "drive_lag_max_ms": lag.get("max"), "drive_cpu_pct": d.get("cpu_pct"),
+            "host_cpu_pct": (row.get("host") or {}).get("cpu_pct"),
+            "axis_late_effects_pct": max((round(100.0 * a["late_effects"] / a["cycles"], 3) for a in axes
+                                          if a.get("cycles")), default=row.get("late_effects_pct"))}
 
 
-def targets(share: float | None = None) -> dict:
+def targets(share: float | None = None, axes: int = 1) -> dict:
     """TARGETS for a side limited to `share` of a core (--cpu-share; None: a core): the drive's CPU
-    target is 25 % of what it has, so 10 % of a core under 0.4."""
+    target is 25 % of what it has, so 10 % of a core under 0.4. Several axes: AXES_TARGETS."""
+    if axes > 1:
+        return AXES_TARGETS
     return TARGETS if share is None else {**TARGETS, "drive_cpu_pct": round(TARGETS["drive_cpu_pct"] * share, 6)}
 
 
 def summary(rows: list[dict], share: float | None = None) -> dict:
-    """The worst of each figure over the completed runs, and how many met targets(share)."""
+    """The worst of each figure over the completed runs, and how many met targets(share, axes)."""
     ok = [r for r in rows if "error" not in r]
     figs = [figures(r) for r in ok]
-    goal = targets(share)
+    goal = targets(share, max((len(r.get("axes") or []) for r in ok), default=1))
     unreported = sorted(k for k in goal if all(f[k] is None for f in figs)) if figs else sorted(goal)
     met = sum(all(f[k] is not None and f[k] <= t for k, t in goal.items() if k not in unreported) for f in figs)
     return {
@@ -255,6 +264,7 @@ def summary(rows: list[dict], share: float | None = None) -> dict:
         "total_deadline_misses": sum(r["deadline_misses"] or 0 for r in ok),
         "max_late_effects": _worst(r["late_effects"] for r in ok),
         "max_late_effects_pct": _worst(r["late_effects_pct"] for r in ok),
+        "max_axis_late_effects_pct": _worst(f["axis_late_effects_pct"] for f in figs),
         "max_unacked": _worst(r["unacked"] for r in ok),
         "max_frames_lost": _worst(r["frames_lost"] for r in ok),
         "max_cycle_p50_us": _worst(r["cycle_us"]["p50"] for r in ok),

@@ -77,3 +77,26 @@ def test_drive_floor_times_a_burst_against_each_receiver_and_as_one_sendmmsg():
                 "in_burst_sendmmsg_busy_receiver_us"):
         assert key in dg and dg[key] == dg[key], key   # (a number, not NaN)
     assert out["floor_pct_of_a_core"] > out["plant_pct_of_a_core"] > 0
+
+
+def _axes_row(late: list[int], host_cpu_pct: float = 50.0, misses: int = 0) -> dict:
+    row = _row(60.0, misses)   # (the drive of six axes: far above the one axis' 25 %)
+    row.update(late_effects=sum(late), late_effects_pct=round(100.0 * sum(late) / (600 * len(late)), 3),
+               axes=[{"node_id": i + 1, "deadline_misses": 0, "late_effects": n, "frames_lost": 0, "cycles": 600}
+                     for i, n in enumerate(late)])
+    row["host"] = {"cpu_pct": host_cpu_pct}
+    return row
+
+
+def test_several_axes_are_judged_by_the_six_axis_targets_late_effects_per_axis():
+    """arm6-realtime-netns-fd.yaml's targets: no drive CPU target, late effects at most 1 % on every
+    axis (not pooled), host CPU at most 70 %."""
+    rows = [_axes_row([5, 5, 0, 5, 0, 1]),             # per axis <= 0.83 %: met
+            _axes_row([0, 9, 0, 0, 0, 0]),             # 1.5 % on axis 2 (0.25 % pooled): not met
+            _axes_row([1, 1, 1, 1, 1, 1], host_cpu_pct=71.0),
+            _axes_row([0] * 6, misses=1)]
+    out = bench_realtime.summary(rows)
+    assert out["targets"] == bench_realtime.AXES_TARGETS and "drive_cpu_pct" not in out["targets"]
+    assert out["max_axis_late_effects_pct"] == 1.5 and out["max_late_effects_pct"] < 1.0   # (pooled, all would pass)
+    assert out["runs_meeting_targets"] == 1
+    assert bench_realtime.summary([_row(20.0)])["targets"] == bench_realtime.TARGETS   # (one axis: as before)
