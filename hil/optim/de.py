@@ -47,6 +47,7 @@ def differential_evolution(kind, ctx, lo, hi, elite, hyper, rng, lozi):
     # the generator's state in a local variable through each generation, stored back before the
     # trials are evaluated (the same draws as through rng[0]; ~20 % of a cycle's identification
     # went to the state's round trips through memory and to row copies by slice)
+    pick = np.empty(2)   # (the crossover's select through memory: see below)
     s = rng[0]
     for _g in range(gmax):
         for i in range(n):
@@ -62,11 +63,15 @@ def differential_evolution(kind, ctx, lo, hi, elite, hyper, rng, lozi):
             s, jr = randint_at(s, d)
             for j in range(d):
                 # the binomial crossover without branches on the draw (the same draws, the same values:
-                # min(max(v, lo), hi) is clip(v, lo, hi) for lo <= hi), about 15 % faster at d = 7
+                # min(max(v, lo), hi) is clip(v, lo, hi) for lo <= hi), about 15 % faster at d = 7;
+                # `mutant if take else pop[i, j]` compiled to a branch on the draw, mispredicted half
+                # the time at CR 0.5: picked from a 2-slot array by index, the same value, the whole
+                # kernel 25-30 % faster (NP 25, Gmax 10, d = 7)
                 s, r = uniform_at(s)
                 take = (r < cr) | (j == jr)
-                mutant = min(max(pop[r1, j] + f * (pop[r2, j] - pop[r3, j]), lo[j]), hi[j])
-                trials[i, j] = mutant if take else pop[i, j]
+                pick[0] = pop[i, j]
+                pick[1] = min(max(pop[r1, j] + f * (pop[r2, j] - pop[r3, j]), lo[j]), hi[j])
+                trials[i, j] = pick[np.int64(take)]
         # generational selection (Algorithm 1): all offspring of X^G are built, then each is
         # compared with its target; a trial sure to lose to a feasible target stops early
         for i in range(n):
