@@ -9,7 +9,9 @@
 #   0.928, 0.940, 0.966, 0.895, 0.239); Table 4 (hil simulate --runs 30): NOC 25.99, DOC 27.41 (paper
 #   25.07, 28.28); NOC seed 1: ISE 26.00;
 # - speed, in one process beside catscg-euler (benchmarks/bench_simulate.py --tuner catscg --against
-#   catscg-euler, AMD EPYC, 2 vCPUs, 8 runs): cycle p50 0.19-0.25x, p99 0.23-0.29x (docs/protocol.md).
+#   catscg-euler, AMD EPYC, 2 vCPUs, 5 runs): cycle p50 0.18-0.25x (0.18-0.19x in 4 runs of 5),
+#   p99 0.22-0.26x (docs/protocol.md, twelfth measurement; 0.19-0.25x and 0.23-0.29x before the
+#   crossover's branch went, 9b8c3dc).
 # Each step freezes the commutation at its mid-angle and propagates the PI loop (speed, torque
 # current, integral) as the Euler steps of catscg-euler's prediction would (25 us; through a step
 # 125 us): the exact exponential of the loop chose high kp and lost (docs/adaptation.md), the Euler
