@@ -274,7 +274,7 @@ def summary(rows: list[dict], share: float | None = None) -> dict:
         "max_drive_lag_max_ms": _worst(f["drive_lag_max_ms"] for f in figs),
         "max_drive_overruns": _worst((r.get("drive") or {}).get("overruns") for r in ok),
         "max_drive_cpu_pct": _worst(f["drive_cpu_pct"] for f in figs),
-        "max_host_cpu_pct": _worst((r.get("host") or {}).get("cpu_pct") for r in ok),
+        "max_host_cpu_pct": _worst(f["host_cpu_pct"] for f in figs),
         "targets": goal,
         "unreported": unreported,
         "runs_meeting_targets": met,
